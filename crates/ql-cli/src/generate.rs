@@ -1,0 +1,139 @@
+//! `quadlink goldberg` and `quadlink primitive`.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use clap::Subcommand;
+use ql_mesh::generators::{self as shapes, CapStyle};
+
+use crate::output::write_mesh;
+
+#[derive(Debug, Subcommand)]
+pub enum Primitive {
+    /// An axis-aligned box of quads centred at the origin.
+    Box {
+        /// Edge lengths `X,Y,Z`.
+        #[arg(long, default_value = "1,1,1", value_parser = parse_f64_3)]
+        size: [f64; 3],
+        /// Quad counts per axis `NX,NY,NZ`.
+        #[arg(long, default_value = "4,4,4", value_parser = parse_u32_3)]
+        segments: [u32; 3],
+    },
+    /// A cylinder along z: quad rings and triangle-fan caps.
+    Cylinder {
+        #[arg(long, default_value_t = 0.5)]
+        radius: f64,
+        #[arg(long, default_value_t = 1.0)]
+        height: f64,
+        /// Vertices per ring.
+        #[arg(long, default_value_t = 16)]
+        radial: u32,
+        /// Quad rows along the height.
+        #[arg(long, default_value_t = 4)]
+        rings: u32,
+    },
+    /// A cone along z: quad rows, a triangle fan at the tip and a fan base.
+    Cone {
+        #[arg(long, default_value_t = 0.5)]
+        radius: f64,
+        #[arg(long, default_value_t = 1.0)]
+        height: f64,
+        #[arg(long, default_value_t = 16)]
+        radial: u32,
+        #[arg(long, default_value_t = 4)]
+        rings: u32,
+    },
+    /// A torus around z.
+    Torus {
+        #[arg(long, default_value_t = 1.0)]
+        major_radius: f64,
+        #[arg(long, default_value_t = 0.3)]
+        minor_radius: f64,
+        #[arg(long, default_value_t = 24)]
+        major_segments: u32,
+        #[arg(long, default_value_t = 12)]
+        minor_segments: u32,
+    },
+    /// A surface of revolution of an (r, z) profile around z; r = 0 makes a pole.
+    Lathe {
+        /// Profile points `r,z;r,z;...`.
+        #[arg(long, default_value = "0,-0.5;0.3,-0.5;0.5,-0.2;0.35,0.2;0.4,0.5;0,0.5")]
+        profile: String,
+        #[arg(long, default_value_t = 16)]
+        segments: u32,
+    },
+    /// A counter-clockwise polygon in the xy plane extruded along z.
+    Extrude {
+        /// Outline points `x,y;x,y;...`.
+        #[arg(long, default_value = "0,0;1,0;1,0.4;0.4,0.4;0.4,1;0,1")]
+        polygon: String,
+        #[arg(long, default_value_t = 0.5)]
+        height: f64,
+        #[arg(long, default_value_t = 2)]
+        rings: u32,
+        /// How the ends are closed.
+        #[arg(long, value_enum, default_value_t = Caps::Ngon)]
+        caps: Caps,
+    },
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Caps {
+    Ngon,
+    Triangulated,
+    Open,
+}
+
+pub fn goldberg(m: u32, n: u32, output: &Path) -> Result<()> {
+    let mesh = shapes::goldberg(&shapes::GoldbergParams { m, n })?;
+    write_mesh(output, &mesh)
+}
+
+pub fn primitive(kind: &Primitive, output: &Path) -> Result<()> {
+    let mesh = match kind {
+        Primitive::Box { size, segments } => shapes::box_mesh(&shapes::BoxParams { size: *size, segments: *segments })?,
+        &Primitive::Cylinder { radius, height, radial, rings } => {
+            shapes::cylinder(&shapes::CylinderParams { radius, height, radial, rings })?
+        }
+        &Primitive::Cone { radius, height, radial, rings } => shapes::cone(&shapes::ConeParams { radius, height, radial, rings })?,
+        &Primitive::Torus { major_radius, minor_radius, major_segments, minor_segments } => {
+            shapes::torus(&shapes::TorusParams { major_radius, minor_radius, major_segments, minor_segments })?
+        }
+        Primitive::Lathe { profile, segments } => {
+            shapes::lathe(&shapes::LatheParams { profile: parse_points(profile, "--profile")?, segments: *segments })?
+        }
+        Primitive::Extrude { polygon, height, rings, caps } => {
+            let caps = match caps {
+                Caps::Ngon => CapStyle::Ngon,
+                Caps::Triangulated => CapStyle::Triangulated,
+                Caps::Open => CapStyle::Open,
+            };
+            shapes::extrude(&shapes::ExtrudeParams { polygon: parse_points(polygon, "--polygon")?, height: *height, rings: *rings, caps })?
+        }
+    };
+    write_mesh(output, &mesh)
+}
+
+fn parse_points(s: &str, flag: &str) -> Result<Vec<[f64; 2]>> {
+    s.split(';')
+        .enumerate()
+        .map(|(i, pair)| {
+            let v: Vec<&str> = pair.split(',').collect();
+            if v.len() != 2 {
+                bail!("{flag}: point {i} `{pair}` is not `a,b`");
+            }
+            let parse = |t: &str| t.trim().parse::<f64>().with_context(|| format!("{flag}: point {i}: `{t}` is not a number"));
+            Ok([parse(v[0])?, parse(v[1])?])
+        })
+        .collect()
+}
+
+fn parse_f64_3(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s.split(',').map(|t| t.trim().parse::<f64>().map_err(|e| format!("`{t}`: {e}"))).collect::<Result<_, _>>()?;
+    v.try_into().map_err(|_| "expected three comma-separated numbers".to_string())
+}
+
+fn parse_u32_3(s: &str) -> Result<[u32; 3], String> {
+    let v: Vec<u32> = s.split(',').map(|t| t.trim().parse::<u32>().map_err(|e| format!("`{t}`: {e}"))).collect::<Result<_, _>>()?;
+    v.try_into().map_err(|_| "expected three comma-separated integers".to_string())
+}

@@ -1,0 +1,77 @@
+//! The undirected edge table: every face side grouped by its undirected edge.
+//!
+//! Both the half-edge builder and [`MeshStats`](crate::MeshStats) start from this table, so
+//! "boundary edge" and "non-manifold edge" mean the same thing everywhere.
+
+use crate::PolyMesh;
+
+/// One side of a face: the directed edge from corner `corner` to the next corner of `face`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Side {
+    /// Packed undirected key `(min << 32) | max`.
+    pub key: u64,
+    /// Index into the mesh's corner array (`face_offsets[face] + corner`).
+    pub corner_idx: u32,
+}
+
+/// All face sides sorted by undirected edge, then by corner index (so the order is deterministic).
+#[derive(Debug)]
+pub(crate) struct EdgeTable {
+    pub sides: Vec<Side>,
+    /// `groups[e]..groups[e + 1]` are the sides of undirected edge `e`.
+    pub groups: Vec<u32>,
+}
+
+/// Packs an undirected edge.
+pub(crate) fn edge_key(a: u32, b: u32) -> u64 {
+    let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+    (u64::from(lo) << 32) | u64::from(hi)
+}
+
+/// The directed edge `(from, to)` of the side at corner index `c`.
+pub(crate) fn side_vertices(mesh: &PolyMesh, corner_to_face: &[u32], c: u32) -> (u32, u32) {
+    let (offsets, indices) = mesh.face_layout();
+    let face = corner_to_face[c as usize] as usize;
+    let (start, end) = (offsets[face], offsets[face + 1]);
+    let next = if c + 1 == end { start } else { c + 1 };
+    (indices[c as usize], indices[next as usize])
+}
+
+/// The face of each corner.
+pub(crate) fn corner_faces(mesh: &PolyMesh) -> Vec<u32> {
+    let (offsets, _) = mesh.face_layout();
+    let mut out = Vec::with_capacity(mesh.n_corners());
+    for (face, w) in offsets.windows(2).enumerate() {
+        out.extend(std::iter::repeat_n(face as u32, (w[1] - w[0]) as usize));
+    }
+    out
+}
+
+impl EdgeTable {
+    pub fn build(mesh: &PolyMesh, corner_to_face: &[u32]) -> Self {
+        let mut sides: Vec<Side> = (0..mesh.n_corners() as u32)
+            .map(|c| {
+                let (a, b) = side_vertices(mesh, corner_to_face, c);
+                Side { key: edge_key(a, b), corner_idx: c }
+            })
+            .collect();
+        // Keys and corner indices are unique pairs, so an unstable sort is deterministic.
+        sides.sort_unstable_by_key(|s| (s.key, s.corner_idx));
+        let mut groups = Vec::with_capacity(sides.len() / 2 + 2);
+        for (i, s) in sides.iter().enumerate() {
+            if i == 0 || sides[i - 1].key != s.key {
+                groups.push(i as u32);
+            }
+        }
+        groups.push(sides.len() as u32);
+        Self { sides, groups }
+    }
+
+    pub fn n_edges(&self) -> usize {
+        self.groups.len() - 1
+    }
+
+    pub fn group(&self, e: usize) -> &[Side] {
+        &self.sides[self.groups[e] as usize..self.groups[e + 1] as usize]
+    }
+}

@@ -1,0 +1,178 @@
+//! Surface sampling: area-weighted uniform points with normals, and farthest-point sampling.
+
+use nalgebra::{Point3, Vector3};
+
+use crate::geometry::newell_normal;
+use crate::triangulate::triangulate_mesh;
+use crate::{MeshError, PolyMesh, Rng};
+
+/// Configuration of [`sample_surface`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SampleConfig {
+    /// Number of points to draw.
+    pub n_points: usize,
+    /// Seed of the generator; the same seed gives the same points on every platform.
+    pub seed: u64,
+}
+
+/// Points drawn on a mesh surface.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SurfaceSamples {
+    /// The points.
+    pub points: Vec<Point3<f64>>,
+    /// The unit normal of the triangle each point lies on (the face's winding decides its sign).
+    pub normals: Vec<Vector3<f64>>,
+    /// The index of the source face (of the input mesh) each point lies on.
+    pub faces: Vec<u32>,
+}
+
+/// Draws points uniformly by area on a mesh's surface.
+///
+/// Polygons are ear-clipped into triangles ([`triangulate_mesh`]); a triangle is chosen with
+/// probability proportional to its area (binary search in the cumulative areas), then a point
+/// uniformly inside it with the square-root barycentric rule
+/// `p = (1 − √r₁)·a + √r₁(1 − r₂)·b + √r₁·r₂·c`. Each point uses three draws of the
+/// [`Rng`], so the output depends only on the mesh and the seed.
+///
+/// # Errors
+/// [`MeshError::Degenerate`] if the mesh has no faces or zero total area.
+///
+/// ```
+/// use ql_mesh::{sample_surface, SampleConfig, generators::{box_mesh, BoxParams}};
+///
+/// let cube = box_mesh(&BoxParams { size: [2.0, 2.0, 2.0], segments: [2, 2, 2] })?;
+/// let s = sample_surface(&cube, &SampleConfig { n_points: 1000, seed: 1 })?;
+/// assert_eq!(s.points.len(), 1000);
+/// // Every sample lies on a face of the cube [-1, 1]^3.
+/// assert!(s.points.iter().all(|p| (p.coords.amax() - 1.0).abs() < 1e-12));
+/// # Ok::<(), ql_mesh::MeshError>(())
+/// ```
+pub fn sample_surface(mesh: &PolyMesh, config: &SampleConfig) -> Result<SurfaceSamples, MeshError> {
+    if mesh.n_faces() == 0 {
+        return Err(MeshError::Degenerate("cannot sample the surface of a mesh without faces".into()));
+    }
+    let (tri, source) = triangulate_mesh(mesh)?;
+    let mut cumulative = Vec::with_capacity(tri.n_faces());
+    let mut normals = Vec::with_capacity(tri.n_faces());
+    let mut total = 0.0;
+    for face in tri.faces() {
+        let [a, b, c] = [face[0], face[1], face[2]].map(|v| tri.position(v));
+        let n = newell_normal(&[a, b, c]);
+        let len = n.norm();
+        total += 0.5 * len;
+        cumulative.push(total);
+        normals.push(if len > 0.0 { n / len } else { Vector3::zeros() });
+    }
+    if !(total > 0.0) {
+        return Err(MeshError::Degenerate("the surface has zero area".into()));
+    }
+    let mut rng = Rng::seed_from_u64(config.seed);
+    let mut out = SurfaceSamples {
+        points: Vec::with_capacity(config.n_points),
+        normals: Vec::with_capacity(config.n_points),
+        faces: Vec::with_capacity(config.n_points),
+    };
+    for _ in 0..config.n_points {
+        let target = rng.next_f64() * total;
+        // The first triangle whose cumulative area exceeds the target; zero-area triangles are
+        // never chosen because their cumulative value equals their predecessor's.
+        let t = cumulative.partition_point(|&c| c <= target).min(cumulative.len() - 1);
+        let face = tri.face(t);
+        let [a, b, c] = [face[0], face[1], face[2]].map(|v| tri.position(v));
+        let (r1, r2) = (rng.next_f64().sqrt(), rng.next_f64());
+        let p = a.coords * (1.0 - r1) + b.coords * (r1 * (1.0 - r2)) + c.coords * (r1 * r2);
+        out.points.push(Point3::from(p));
+        out.normals.push(normals[t]);
+        out.faces.push(source[t]);
+    }
+    Ok(out)
+}
+
+/// Farthest-point sampling: `k` indices into `points`, starting at `start`, each next point the
+/// one farthest (Euclidean) from all chosen so far; ties go to the lowest index. O(N·k).
+/// Returns all indices (in FPS order) when `k ≥ points.len()`.
+///
+/// # Errors
+/// [`MeshError::InvalidParameter`] if `start` is out of range for a non-empty set.
+///
+/// ```
+/// use nalgebra::Point3;
+/// use ql_mesh::farthest_point_sampling;
+///
+/// let line: Vec<_> = (0..5).map(|i| Point3::new(f64::from(i), 0.0, 0.0)).collect();
+/// assert_eq!(farthest_point_sampling(&line, 3, 0)?, vec![0, 4, 2]);
+/// # Ok::<(), ql_mesh::MeshError>(())
+/// ```
+pub fn farthest_point_sampling(points: &[Point3<f64>], k: usize, start: usize) -> Result<Vec<usize>, MeshError> {
+    if points.is_empty() || k == 0 {
+        return Ok(Vec::new());
+    }
+    if start >= points.len() {
+        return Err(MeshError::invalid("start", format!("index {start} out of range for {} points", points.len())));
+    }
+    let k = k.min(points.len());
+    let mut chosen = Vec::with_capacity(k);
+    let mut dist = vec![f64::INFINITY; points.len()];
+    let mut current = start;
+    for _ in 0..k {
+        chosen.push(current);
+        let c = points[current];
+        let mut best = (0, f64::NEG_INFINITY);
+        for (i, p) in points.iter().enumerate() {
+            let d = (p - c).norm_squared();
+            if d < dist[i] {
+                dist[i] = d;
+            }
+            if dist[i] > best.1 {
+                best = (i, dist[i]);
+            }
+        }
+        current = best.0;
+    }
+    Ok(chosen)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::generators::{BoxParams, box_mesh};
+
+    #[test]
+    fn same_seed_same_points_other_seed_other_points() {
+        let cube = box_mesh(&BoxParams { size: [1.0, 2.0, 3.0], segments: [1, 2, 3] }).unwrap();
+        let a = sample_surface(&cube, &SampleConfig { n_points: 100, seed: 5 }).unwrap();
+        let b = sample_surface(&cube, &SampleConfig { n_points: 100, seed: 5 }).unwrap();
+        let c = sample_surface(&cube, &SampleConfig { n_points: 100, seed: 6 }).unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a.points, c.points);
+    }
+
+    #[test]
+    fn samples_are_area_weighted() {
+        // A 1 × 1 × 9 box: the four long sides hold 36 of its 38 area units.
+        let b = box_mesh(&BoxParams { size: [1.0, 1.0, 9.0], segments: [1, 1, 1] }).unwrap();
+        let s = sample_surface(&b, &SampleConfig { n_points: 20_000, seed: 3 }).unwrap();
+        let on_caps = s.points.iter().filter(|p| (p.z.abs() - 4.5).abs() < 1e-12).count();
+        let share = on_caps as f64 / 20_000.0;
+        // Binomial standard deviation at p = 2/38 and n = 20000 is 0.0016; allow 5 sigma.
+        assert!((share - 2.0 / 38.0).abs() < 0.008, "cap share {share}");
+        // Normals point outward on a box centred at the origin.
+        assert!(s.points.iter().zip(&s.normals).all(|(p, n)| p.coords.dot(n) > 0.0));
+    }
+
+    #[test]
+    fn fps_spreads_out() {
+        let pts: Vec<_> = (0..100).map(|i| Point3::new(f64::from(i % 10), f64::from(i / 10), 0.0)).collect();
+        let idx = farthest_point_sampling(&pts, 4, 0).unwrap();
+        let mut corners: Vec<_> = idx.iter().map(|&i| (pts[i].x as i32, pts[i].y as i32)).collect();
+        corners.sort();
+        assert_eq!(corners, vec![(0, 0), (0, 9), (9, 0), (9, 9)]);
+        assert!(farthest_point_sampling(&pts, 1, 100).is_err());
+    }
+
+    #[test]
+    fn faceless_mesh_is_an_error() {
+        let m = PolyMesh::new(vec![Point3::origin()], vec![]).unwrap();
+        assert!(matches!(sample_surface(&m, &SampleConfig { n_points: 1, seed: 0 }), Err(MeshError::Degenerate(_))));
+    }
+}
