@@ -1,1 +1,17 @@
-fn main() {}
+//! `cargo xtask`: project automation. It builds and calls the `quadlink` binary rather than
+//! linking the library crates, so it stays light to compile.
+//!
+//! - `cargo xtask bench info [--runs N]`: times `quadlink info` on a generated 1M-face OBJ and
+//!   writes the table into `docs/BENCHMARKS.md`.
+
+mod bench;
+
+use anyhow::{Result, bail};
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
+        ["bench", "info", rest @ ..] => bench::info(rest),
+        _ => bail!("usage: cargo xtask bench info [--runs N]"),
+    }
+}

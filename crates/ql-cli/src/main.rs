@@ -45,8 +45,8 @@ enum Command {
     Primitive {
         #[command(subcommand)]
         kind: generate::Primitive,
-        /// Output mesh (.obj, .ply or .off).
-        #[arg(short, long, global = true, required = true)]
+        /// Output mesh (.obj, .ply or .off); required.
+        #[arg(short, long, global = true)]
         output: Option<PathBuf>,
     },
 }
@@ -67,7 +67,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Info { mesh, json } => info::run(&mesh, json),
         Command::Goldberg { m, n, output } => generate::goldberg(m, n, &output),
         Command::Primitive { kind, output } => {
-            let output = output.expect("clap enforces --output");
+            let output = output.ok_or_else(|| anyhow::anyhow!("`quadlink primitive` needs `-o OUT`"))?;
             generate::primitive(&kind, &output)
         }
     }

@@ -63,7 +63,7 @@ pub fn sample_surface(mesh: &PolyMesh, config: &SampleConfig) -> Result<SurfaceS
         cumulative.push(total);
         normals.push(if len > 0.0 { n / len } else { Vector3::zeros() });
     }
-    if !(total > 0.0) {
+    if total.is_nan() || total <= 0.0 {
         return Err(MeshError::Degenerate("the surface has zero area".into()));
     }
     let mut rng = Rng::seed_from_u64(config.seed);

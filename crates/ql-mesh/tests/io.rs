@@ -131,7 +131,7 @@ fn bad_obj() {
 
 #[test]
 fn bad_ply() {
-    use Location::{File, Line};
+    use Location::{Byte, File, Line};
     let ply = MeshFormat::Ply;
     check_err(ply, b"", File, "empty");
     check_err(ply, b"obj\n", Line(1), "not a PLY file");
@@ -166,7 +166,7 @@ fn bad_ply() {
     let full = written(&mesh, MeshFormat::Ply, PlyEncoding::BinaryLittleEndian);
     let cut = &full[..full.len() - 5];
     let err = parse_mesh(cut, ply, Path::new("cut.ply")).unwrap_err();
-    assert!(matches!(err, MeshError::Parse { location: Location::Byte(_) | Location::Line(_), .. }), "{err}");
+    assert!(matches!(err, MeshError::Parse { location: Byte(_) | Line(_), .. }), "{err}");
 }
 
 #[test]

@@ -1,0 +1,124 @@
+//! End-to-end tests: the real `quadlink` binary on real files.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use serde_json::Value;
+
+/// The `quadlink` binary of the profile these tests were built with, built (or confirmed up
+/// to date) once per test process so a stale binary is never tested.
+fn quadlink() -> PathBuf {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        let exe = std::env::current_exe().unwrap();
+        let profile_dir = exe.parent().and_then(Path::parent).unwrap().to_path_buf();
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.args(["build", "--quiet", "-p", "ql-cli", "--bin", "quadlink"]);
+        if profile_dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        assert!(cmd.status().unwrap().success(), "building quadlink failed");
+        profile_dir.join(format!("quadlink{}", std::env::consts::EXE_SUFFIX))
+    })
+    .clone()
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(quadlink()).args(args).output().unwrap()
+}
+
+fn run_ok(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(out.status.success(), "quadlink {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn info_json(path: &Path) -> Value {
+    serde_json::from_str(&run_ok(&["info", path.to_str().unwrap(), "--json"])).unwrap()
+}
+
+#[test]
+fn info_json_has_exactly_the_documented_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let gp = dir.path().join("gp.obj");
+    run_ok(&["goldberg", "--m", "2", "--n", "1", "-o", gp.to_str().unwrap()]);
+    let v = info_json(&gp);
+    let mut keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+    keys.sort_unstable();
+    assert_eq!(
+        keys,
+        [
+            "bbox_max", "bbox_min", "boundary_edges", "components", "faces", "ngons", "nonmanifold_edges", "quad_ratio",
+            "quads", "triangles", "vertices"
+        ]
+    );
+    // GP(2, 1): T = 7, V = 140, F = 72 (12 pentagons and 60 hexagons).
+    assert_eq!(v["vertices"], 140);
+    assert_eq!(v["faces"], 72);
+    assert_eq!(v["ngons"], 72);
+    assert_eq!(v["quads"], 0);
+    assert_eq!(v["boundary_edges"], 0);
+    assert_eq!(v["components"], 1);
+    let lo = v["bbox_min"].as_array().unwrap();
+    assert!(lo.iter().all(|c| c.as_f64().unwrap() > -1.0 - 1e-12));
+}
+
+#[test]
+fn primitives_round_trip_through_every_format() {
+    let dir = tempfile::tempdir().unwrap();
+    for ext in ["obj", "ply", "off"] {
+        let out = dir.path().join(format!("box.{ext}"));
+        run_ok(&["primitive", "box", "--size", "1,2,3", "--segments", "2,3,4", "-o", out.to_str().unwrap()]);
+        let v = info_json(&out);
+        assert_eq!(v["quads"], 2 * (2 * 3 + 3 * 4 + 4 * 2), "{ext}");
+        assert_eq!(v["quad_ratio"], 1.0);
+        assert_eq!(v["bbox_max"], serde_json::json!([0.5, 1.0, 1.5]));
+    }
+    let cyl = dir.path().join("cyl.obj");
+    run_ok(&["primitive", "cylinder", "--radial", "10", "--rings", "3", "-o", cyl.to_str().unwrap()]);
+    let v = info_json(&cyl);
+    assert_eq!((v["quads"].as_u64(), v["triangles"].as_u64()), (Some(30), Some(20)));
+    for kind in [&["cone"][..], &["torus"], &["lathe", "--segments", "7"], &["extrude", "--caps", "triangulated"]] {
+        let out = dir.path().join(format!("{}.obj", kind[0]));
+        let mut args = vec!["primitive"];
+        args.extend_from_slice(kind);
+        args.extend_from_slice(&["-o", out.to_str().unwrap()]);
+        run_ok(&args);
+        assert_eq!(info_json(&out)["boundary_edges"], 0, "{kind:?}");
+    }
+    // Only the outputs are left: atomic writes leave no temporary files behind.
+    let names: Vec<String> =
+        std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert!(names.iter().all(|n| !n.starts_with('.')), "{names:?}");
+}
+
+#[test]
+fn info_table_is_readable() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path().join("torus.ply");
+    run_ok(&["primitive", "torus", "--major-segments", "8", "--minor-segments", "4", "-o", t.to_str().unwrap()]);
+    let table = run_ok(&["info", t.to_str().unwrap()]);
+    for needle in ["quads                      32", "quad ratio", "euler (V-E+F)                 0"] {
+        assert!(table.contains(needle), "missing `{needle}` in\n{table}");
+    }
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.obj");
+    std::fs::write(&bad, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n").unwrap();
+    let out = run(&["info", bad.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.obj: line 4: corner 2: v index 9 is out of range"), "{err}");
+    let out = run(&["info", dir.path().join("missing.obj").to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.obj"));
+    let out = run(&["goldberg", "--m", "1", "--n", "3", "-o", dir.path().join("x.obj").to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("m ≥ n"));
+    assert!(!dir.path().join("x.obj").exists());
+}

@@ -1,0 +1,99 @@
+//! Benchmark runs that time the real binary and record the figures in `docs/BENCHMARKS.md`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail, ensure};
+
+/// The workspace root (the folder above `xtask/`).
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+fn target_dir() -> PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root().join("target"), PathBuf::from)
+}
+
+/// Builds the release `quadlink` and returns its path.
+fn build_quadlink() -> Result<PathBuf> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = Command::new(cargo).args(["build", "--release", "-p", "ql-cli", "--bin", "quadlink"]).current_dir(root()).status()?;
+    ensure!(status.success(), "cargo build --release -p ql-cli failed");
+    Ok(target_dir().join("release").join("quadlink"))
+}
+
+fn quadlink(bin: &Path, args: &[&str]) -> Result<String> {
+    let out = Command::new(bin).args(args).output().with_context(|| format!("running {}", bin.display()))?;
+    if !out.status.success() {
+        bail!("quadlink {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    Ok(String::from_utf8(out.stdout)?)
+}
+
+/// `cargo xtask bench info [--runs N]`.
+pub fn info(args: &[&str]) -> Result<()> {
+    let runs = match args {
+        [] => 5,
+        ["--runs", n] => n.parse().context("--runs takes a number")?,
+        _ => bail!("usage: cargo xtask bench info [--runs N]"),
+    };
+    let bin = build_quadlink()?;
+    let dir = target_dir().join("xtask-bench");
+    std::fs::create_dir_all(&dir)?;
+    let mesh = dir.join("torus_1m.obj");
+    if !mesh.exists() {
+        quadlink(&bin, &["primitive", "torus", "--major-segments", "1000", "--minor-segments", "1000", "-o", mesh.to_str().unwrap()])?;
+    }
+    let size_mb = std::fs::metadata(&mesh)?.len() as f64 / 1e6;
+    let mut seconds = Vec::with_capacity(runs);
+    let mut faces = String::new();
+    for _ in 0..runs {
+        let start = Instant::now();
+        let json = quadlink(&bin, &["info", mesh.to_str().unwrap(), "--json"])?;
+        seconds.push(start.elapsed().as_secs_f64());
+        faces = json
+            .lines()
+            .find_map(|l| l.trim().strip_prefix("\"faces\":"))
+            .map(|v| v.trim().trim_end_matches(',').to_string())
+            .unwrap_or_default();
+    }
+    seconds.sort_by(f64::total_cmp);
+    let median = seconds[seconds.len() / 2];
+    let table = format!(
+        "| input | runs | min (s) | median (s) | max (s) |\n|---|---|---|---|---|\n| torus 1000×1000 quads, OBJ {size_mb:.0} MB, {faces} faces | {runs} | {:.3} | {median:.3} | {:.3} |\n\n\
+         Command: `cargo xtask bench info --runs {runs}` (release build, wall time of the whole `quadlink info --json` process, file in the page cache). Machine: {}.\n",
+        seconds[0],
+        seconds[seconds.len() - 1],
+        machine(),
+    );
+    println!("{table}");
+    update_section("info", &table)
+}
+
+/// A one-line description of this machine.
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, std::num::NonZero::get);
+    format!("{cores} cores, {cpu}")
+}
+
+/// Replaces the text between `<!-- bench:NAME -->` and `<!-- /bench:NAME -->` in
+/// `docs/BENCHMARKS.md`, writing the file atomically.
+fn update_section(name: &str, body: &str) -> Result<()> {
+    let path = root().join("docs/BENCHMARKS.md");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let (open, close) = (format!("<!-- bench:{name} -->"), format!("<!-- /bench:{name} -->"));
+    let (Some(start), Some(end)) = (text.find(&open), text.find(&close)) else {
+        bail!("{} has no `{open}` … `{close}` section", path.display());
+    };
+    let updated = format!("{}{open}\n{body}{}", &text[..start], &text[end..]);
+    let tmp = path.with_extension("md.tmp");
+    std::fs::write(&tmp, updated)?;
+    std::fs::rename(&tmp, &path)?;
+    println!("updated {}", path.display());
+    Ok(())
+}
