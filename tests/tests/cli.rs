@@ -122,3 +122,65 @@ fn bad_input_is_a_clear_error() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("m ≥ n"));
     assert!(!dir.path().join("x.obj").exists());
 }
+
+#[test]
+fn tokenize_json_and_detokenize_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let gp = dir.path().join("gp.obj");
+    run_ok(&["goldberg", "--m", "2", "--n", "0", "-o", gp.to_str().unwrap()]);
+    for (mode, shared, vocab_size, has_centroids) in [
+        ("single-separate", false, 3073, true),
+        ("single-separate", true, 1025, true),
+        ("single", false, 3072, false),
+        ("dual", false, 6144, true),
+        ("dual-separate", true, 2048, true),
+    ] {
+        let mut args = vec!["tokenize", gp.to_str().unwrap(), "--json", "--mode", mode];
+        if shared {
+            args.push("--shared-vocab");
+        }
+        let text = run_ok(&args);
+        let v: Value = serde_json::from_str(&text).unwrap();
+        let mut keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+        keys.sort_unstable();
+        assert_eq!(keys, ["collapsed", "mode", "n_centroids", "n_vertices", "tokens", "vocab_size"]);
+        assert_eq!(v["mode"], mode);
+        assert_eq!(v["vocab_size"], vocab_size);
+        // GP(2, 0): T = 4, 80 vertices, 42 faces.
+        assert_eq!(v["n_vertices"], 80);
+        let n_centroids = if has_centroids { 42 } else { 0 };
+        assert_eq!(v["n_centroids"], n_centroids);
+        let n_tokens = 3 * (80 + n_centroids) + usize::from(mode == "single-separate");
+        assert_eq!(v["tokens"].as_array().unwrap().len(), n_tokens, "{mode}");
+
+        let json_path = dir.path().join(format!("{mode}-{shared}.json"));
+        std::fs::write(&json_path, &text).unwrap();
+        let ply = dir.path().join(format!("{mode}-{shared}.ply"));
+        run_ok(&["detokenize", json_path.to_str().unwrap(), "-o", ply.to_str().unwrap()]);
+        let body = std::fs::read_to_string(&ply).unwrap();
+        assert!(body.contains("property uchar kind"));
+        let rows: Vec<&str> = body.split("end_header\n").nth(1).unwrap().lines().collect();
+        assert_eq!(rows.len(), 80 + n_centroids);
+        assert_eq!(rows.iter().filter(|r| r.ends_with(" 1")).count(), n_centroids);
+    }
+    // The human-readable form prints the statistics and the sequence.
+    let table = run_ok(&["tokenize", gp.to_str().unwrap()]);
+    assert!(table.contains("anchors: 80 vertices, 42 centroids"), "{table}");
+    assert!(table.contains("<sep> 3072"), "{table}");
+}
+
+#[test]
+fn detokenize_reports_bad_sequences_and_never_overwrites() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, r#"{"mode": "single-separate", "vocab_size": 3073, "tokens": [0, 2048, 1024, 3072]}"#).unwrap();
+    let out = run(&["detokenize", bad.to_str().unwrap(), "-o", dir.path().join("x.ply").to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("token 1: expected a Y coordinate, got a X coordinate"), "{err}");
+    assert!(!dir.path().join("x.ply").exists());
+    let out = run(&["detokenize", bad.to_str().unwrap(), "-o", bad.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("refusing to write"));
+    assert!(std::fs::read_to_string(&bad).unwrap().contains("3072"), "the input is intact");
+}

@@ -7,23 +7,23 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail, ensure};
 
 /// The workspace root (the folder above `xtask/`).
-fn root() -> PathBuf {
+pub(crate) fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
 }
 
-fn target_dir() -> PathBuf {
+pub(crate) fn target_dir() -> PathBuf {
     std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root().join("target"), PathBuf::from)
 }
 
 /// Builds the release `quadlink` and returns its path.
-fn build_quadlink() -> Result<PathBuf> {
+pub(crate) fn build_quadlink() -> Result<PathBuf> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let status = Command::new(cargo).args(["build", "--release", "-p", "ql-cli", "--bin", "quadlink"]).current_dir(root()).status()?;
     ensure!(status.success(), "cargo build --release -p ql-cli failed");
     Ok(target_dir().join("release").join("quadlink"))
 }
 
-fn quadlink(bin: &Path, args: &[&str]) -> Result<String> {
+pub(crate) fn quadlink(bin: &Path, args: &[&str]) -> Result<String> {
     let out = Command::new(bin).args(args).output().with_context(|| format!("running {}", bin.display()))?;
     if !out.status.success() {
         bail!("quadlink {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
@@ -83,7 +83,7 @@ fn machine() -> String {
 
 /// Replaces the text between `<!-- bench:NAME -->` and `<!-- /bench:NAME -->` in
 /// `docs/BENCHMARKS.md`, writing the file atomically.
-fn update_section(name: &str, body: &str) -> Result<()> {
+pub(crate) fn update_section(name: &str, body: &str) -> Result<()> {
     let path = root().join("docs/BENCHMARKS.md");
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     let (open, close) = (format!("<!-- bench:{name} -->"), format!("<!-- /bench:{name} -->"));

@@ -3,8 +3,11 @@
 //!
 //! - `cargo xtask bench info [--runs N]`: times `quadlink info` on a generated 1M-face OBJ and
 //!   writes the table into `docs/BENCHMARKS.md`.
+//! - `cargo xtask bench token`: anchor sequence lengths per face against MeshGPT's and
+//!   QuadGPT's face serialisations, on the generator meshes and every Goldberg class T ≤ 100.
 
 mod bench;
+mod token;
 
 use anyhow::{Result, bail};
 
@@ -12,6 +15,7 @@ fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
         ["bench", "info", rest @ ..] => bench::info(rest),
-        _ => bail!("usage: cargo xtask bench info [--runs N]"),
+        ["bench", "token", rest @ ..] => token::run(rest),
+        _ => bail!("usage: cargo xtask bench info [--runs N] | cargo xtask bench token"),
     }
 }

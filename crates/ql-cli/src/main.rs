@@ -4,6 +4,7 @@
 mod generate;
 mod info;
 mod output;
+mod tokens;
 
 use std::path::PathBuf;
 
@@ -41,6 +42,30 @@ enum Command {
         #[arg(short, long)]
         output: PathBuf,
     },
+    /// Print a mesh's anchor token sequence (vertices and face centroids, normalised to
+    /// [-1, 1]^3 and quantised to 1024 levels) and its statistics.
+    Tokenize {
+        /// The mesh file.
+        mesh: PathBuf,
+        /// Sequence layout.
+        #[arg(long, value_enum, default_value_t = tokens::Mode::SingleSeparate)]
+        mode: tokens::Mode,
+        /// One coordinate vocabulary for all axes instead of the axis-aware one.
+        #[arg(long)]
+        shared_vocab: bool,
+        /// Print JSON (`mode`, `vocab_size`, `n_vertices`, `n_centroids`, `collapsed`, `tokens`).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Decode the JSON of `quadlink tokenize --json` into a PLY of anchors (property `kind`:
+    /// 0 vertex, 1 centroid).
+    Detokenize {
+        /// The tokens JSON.
+        tokens: PathBuf,
+        /// Output PLY.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
     /// Write a quad-dominant primitive.
     Primitive {
         #[command(subcommand)]
@@ -65,6 +90,8 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Info { mesh, json } => info::run(&mesh, json),
+        Command::Tokenize { mesh, mode, shared_vocab, json } => tokens::tokenize(&mesh, mode, shared_vocab, json),
+        Command::Detokenize { tokens: input, output } => tokens::detokenize(&input, &output),
         Command::Goldberg { m, n, output } => generate::goldberg(m, n, &output),
         Command::Primitive { kind, output } => {
             let output = output.ok_or_else(|| anyhow::anyhow!("`quadlink primitive` needs `-o OUT`"))?;

@@ -1,9 +1,20 @@
-//! Writing results atomically.
+//! Writing results: never over an input, always atomically.
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use ql_mesh::PolyMesh;
+
+/// Fails if `output` names the same file as any of `inputs` (after resolving links).
+pub fn refuse_overwrite(output: &Path, inputs: &[&Path]) -> Result<()> {
+    let Ok(out) = output.canonicalize() else { return Ok(()) };
+    for input in inputs {
+        if input.canonicalize().is_ok_and(|i| i == out) {
+            bail!("refusing to write {}: it is an input of this command", output.display());
+        }
+    }
+    Ok(())
+}
 
 /// Writes a mesh atomically (format from the extension) and says so on stderr.
 pub fn write_mesh(output: &Path, mesh: &PolyMesh) -> Result<()> {

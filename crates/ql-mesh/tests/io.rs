@@ -240,3 +240,18 @@ fn read_errors_name_the_file() {
     let err = read_mesh(Path::new("/definitely/not/here.obj")).unwrap_err();
     assert!(err.to_string().starts_with("/definitely/not/here.obj: "), "{err}");
 }
+
+#[test]
+fn labeled_points_read_back_as_vertices() {
+    let pts = vec![Point3::new(0.5, -0.25, 1.0), Point3::new(-1.0, 0.0, 0.125)];
+    let mut out = Vec::new();
+    ql_mesh::io::write_ply_labeled_points(&mut out, &pts, "kind", &[0, 1], PlyEncoding::Ascii).unwrap();
+    let text = String::from_utf8(out.clone()).unwrap();
+    assert!(text.contains("property uchar kind\n"), "{text}");
+    assert!(text.ends_with("0.5 -0.25 1 0\n-1 0 0.125 1\n"), "{text}");
+    let back = parse_mesh(&out, MeshFormat::Ply, Path::new("points.ply")).unwrap();
+    assert_eq!(back.positions(), &pts[..]);
+    let mut sink = Vec::new();
+    assert!(ql_mesh::io::write_ply_labeled_points(&mut sink, &pts, "x", &[0, 1], PlyEncoding::Ascii).is_err());
+    assert!(ql_mesh::io::write_ply_labeled_points(&mut sink, &pts, "kind", &[0], PlyEncoding::Ascii).is_err());
+}

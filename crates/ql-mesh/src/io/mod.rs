@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 
 pub use obj::{ObjGroup, ObjMesh, read_obj, write_obj};
 pub use off::{read_off, write_off};
-pub use ply::{PlyEncoding, read_ply, write_ply};
+pub use ply::{PlyEncoding, read_ply, write_ply, write_ply_labeled_points};
 
 use crate::{MeshError, PolyMesh};
 

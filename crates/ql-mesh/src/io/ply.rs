@@ -370,3 +370,69 @@ impl PropertyAccess for PlyFaceOut {
         (name == "vertex_indices").then_some(self.0.as_slice())
     }
 }
+
+#[derive(Debug)]
+struct LabeledPoint<'a> {
+    p: [f64; 3],
+    label: u8,
+    label_name: &'a str,
+}
+
+impl PropertyAccess for LabeledPoint<'_> {
+    fn new() -> Self {
+        Self { p: [0.0; 3], label: 0, label_name: "" }
+    }
+
+    fn get_double(&self, name: &str) -> Option<f64> {
+        match name {
+            "x" => Some(self.p[0]),
+            "y" => Some(self.p[1]),
+            "z" => Some(self.p[2]),
+            _ => None,
+        }
+    }
+
+    fn get_uchar(&self, name: &str) -> Option<u8> {
+        (name == self.label_name).then_some(self.label)
+    }
+}
+
+/// Writes a point set as PLY vertices `x y z` (double) plus one `uchar` property per point
+/// named `label_name` (for example `kind`: 0 for a vertex, 1 for a face centroid).
+///
+/// # Errors
+/// [`std::io::ErrorKind::InvalidInput`] if `labels` and `points` differ in length, or
+/// `label_name` is one of `x`, `y`, `z` or not a single word; the writer's I/O errors.
+pub fn write_ply_labeled_points(
+    out: &mut impl Write,
+    points: &[Point3<f64>],
+    label_name: &str,
+    labels: &[u8],
+    encoding: PlyEncoding,
+) -> std::io::Result<()> {
+    let invalid = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidInput, m);
+    if points.len() != labels.len() {
+        return Err(invalid(format!("{} points but {} labels", points.len(), labels.len())));
+    }
+    if ["x", "y", "z"].contains(&label_name) || label_name.is_empty() || label_name.contains(char::is_whitespace) {
+        return Err(invalid(format!("`{label_name}` cannot name a PLY label property")));
+    }
+    let mut header = Header::new();
+    header.encoding = match encoding {
+        PlyEncoding::Ascii => Encoding::Ascii,
+        PlyEncoding::BinaryLittleEndian => Encoding::BinaryLittleEndian,
+    };
+    let mut def = ElementDef::new("vertex".to_string());
+    for name in ["x", "y", "z"] {
+        def.properties.add(PropertyDef::new(name.to_string(), PropertyType::Scalar(ScalarType::Double)));
+    }
+    def.properties.add(PropertyDef::new(label_name.to_string(), PropertyType::Scalar(ScalarType::UChar)));
+    def.count = points.len();
+    header.elements.add(def.clone());
+    let writer = Writer::<LabeledPoint<'_>>::new();
+    writer.write_header(out, &header)?;
+    let elements: Vec<LabeledPoint<'_>> =
+        points.iter().zip(labels).map(|(p, &label)| LabeledPoint { p: [p.x, p.y, p.z], label, label_name }).collect();
+    writer.write_payload_of_element(out, &elements, &def, &header)?;
+    Ok(())
+}
