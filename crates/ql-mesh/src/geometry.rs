@@ -84,20 +84,21 @@ pub fn planarity_deviation(points: &[Point3<f64>]) -> f64 {
 /// as not strictly convex.
 pub fn is_convex(points: &[Point3<f64>]) -> bool {
     let Some(n) = unit_normal(points) else { return false };
-    let len = points.len();
+    // Turns are measured in the projection on the Newell plane, where the turning angles of a
+    // closed polygon sum to exactly 2πk (k = 1 for a simple convex one), planar or not.
+    let (u, v) = crate::triangulate::plane_basis(&n);
+    let p2: Vec<(f64, f64)> = points.iter().map(|p| (p.coords.dot(&u), p.coords.dot(&v))).collect();
+    let len = p2.len();
     let mut total_turn = 0.0;
     for i in 0..len {
-        let a = points[(i + len - 1) % len];
-        let b = points[i];
-        let c = points[(i + 1) % len];
-        let (e0, e1) = (b - a, c - b);
-        let turn = e0.cross(&e1).dot(&n);
-        if turn <= 0.0 {
+        let (a, b, c) = (p2[(i + len - 1) % len], p2[i], p2[(i + 1) % len]);
+        let (e0, e1) = ((b.0 - a.0, b.1 - a.1), (c.0 - b.0, c.1 - b.1));
+        let cross = e0.0 * e1.1 - e0.1 * e1.0;
+        if cross <= 0.0 {
             return false;
         }
-        total_turn += turn.atan2(e0.dot(&e1));
+        total_turn += cross.atan2(e0.0 * e1.0 + e0.1 * e1.1);
     }
-    // A simple convex polygon turns by exactly 2π in total.
     (total_turn - std::f64::consts::TAU).abs() < 1e-6
 }
 

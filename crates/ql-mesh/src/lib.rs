@@ -47,6 +47,7 @@ mod rng;
 mod sample;
 mod stats;
 mod triangulate;
+pub mod verify;
 
 pub use error::{Location, MeshError};
 pub use geometry::{

@@ -1,0 +1,181 @@
+//! Geometric verification of candidate polygons, shared by the Tri-to-Quad prefilter and
+//! Stage III face assembly (the QuadLink paper uses the same criteria for both).
+
+use nalgebra::Point3;
+
+use crate::geometry::{is_convex, normal_angle, unit_normal, vertex_centroid};
+
+/// Thresholds of [`check_polygon`]; the defaults are the paper's (appendix A.3 and B.4).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PolygonCheck {
+    /// Smallest allowed corner angle, degrees. Paper: 30.
+    pub angle_min_deg: f64,
+    /// Largest allowed corner angle, degrees. Paper: 140.
+    pub angle_max_deg: f64,
+    /// Largest dihedral angle across either diagonal split of a quad, degrees. Paper: 45.
+    pub dihedral_max_deg: f64,
+    /// For polygons of 5 or more corners (beyond the paper, which checks quads): the largest
+    /// distance of a corner from the polygon's Newell plane through its vertex centroid, as a
+    /// fraction of its mean edge length. Default 0.2, about the deviation of a square folded by
+    /// 45° along a diagonal (0.18).
+    pub planarity_max: f64,
+}
+
+impl Default for PolygonCheck {
+    fn default() -> Self {
+        Self { angle_min_deg: 30.0, angle_max_deg: 140.0, dihedral_max_deg: 45.0, planarity_max: 0.2 }
+    }
+}
+
+/// Why a candidate polygon failed [`check_polygon`]: the first rule it broke, in the order
+/// the rules are checked.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Rejection {
+    /// Fewer than 3 corners, coincident corners, or zero area.
+    Degenerate,
+    /// A corner angle outside `[angle_min_deg, angle_max_deg]`.
+    Angle {
+        /// The corner.
+        corner: usize,
+        /// Its angle in degrees.
+        degrees: f64,
+    },
+    /// Concave or self-intersecting (the corners do not turn consistently once around).
+    NotConvex,
+    /// A quad whose diagonal split folds by more than `dihedral_max_deg`.
+    Dihedral {
+        /// 0 for the split along corners 0–2, 1 for the split along corners 1–3.
+        diagonal: usize,
+        /// The fold in degrees.
+        degrees: f64,
+    },
+    /// A polygon of 5 or more corners too far from planar.
+    NonPlanar {
+        /// The relative deviation (see [`PolygonCheck::planarity_max`]).
+        deviation: f64,
+    },
+}
+
+/// The unsigned 3-D angle at each corner, radians in `[0, π]`: the true angle between the two
+/// edges, whether or not the polygon is planar.
+pub fn corner_angles(points: &[Point3<f64>]) -> Vec<f64> {
+    let n = points.len();
+    (0..n)
+        .map(|i| {
+            let to_prev = points[(i + n - 1) % n] - points[i];
+            let to_next = points[(i + 1) % n] - points[i];
+            to_next.cross(&to_prev).norm().atan2(to_next.dot(&to_prev))
+        })
+        .collect()
+}
+
+/// The fold of a quad across each diagonal: the angle between the normals of the two triangles
+/// of the split along corners 0–2, and of the split along 1–3 (radians, 0 when planar).
+/// `None` if a split triangle is degenerate.
+pub fn diagonal_dihedrals(quad: &[Point3<f64>; 4]) -> Option<[f64; 2]> {
+    let [a, b, c, d] = *quad;
+    let fold = |t0: [Point3<f64>; 3], t1: [Point3<f64>; 3]| Some(normal_angle(&unit_normal(&t0)?, &unit_normal(&t1)?));
+    Some([fold([a, b, c], [a, c, d])?, fold([a, b, d], [b, c, d])?])
+}
+
+/// Checks a candidate polygon (corners in order): corner angles, convexity, and the diagonal
+/// folds of a quad or the planarity of a larger polygon. Triangles get the angle rule only
+/// (the paper's "streamlined verification").
+///
+/// # Errors
+/// The first [`Rejection`], in the order listed on its variants.
+///
+/// ```
+/// use nalgebra::Point3;
+/// use ql_mesh::verify::{check_polygon, PolygonCheck, Rejection};
+///
+/// let square = [(0., 0.), (1., 0.), (1., 1.), (0., 1.)].map(|(x, y)| Point3::new(x, y, 0.0));
+/// assert_eq!(check_polygon(&square, &PolygonCheck::default()), Ok(()));
+/// let kite = [(0., 0.), (1., 0.), (0.2, 0.2), (0., 1.)].map(|(x, y)| Point3::new(x, y, 0.0));
+/// assert!(matches!(check_polygon(&kite, &PolygonCheck::default()), Err(Rejection::Angle { .. })));
+/// ```
+pub fn check_polygon(points: &[Point3<f64>], check: &PolygonCheck) -> Result<(), Rejection> {
+    let n = points.len();
+    if n < 3 || unit_normal(points).is_none() || (0..n).any(|i| points[i] == points[(i + 1) % n]) {
+        return Err(Rejection::Degenerate);
+    }
+    for (corner, a) in corner_angles(points).into_iter().enumerate() {
+        let degrees = a.to_degrees();
+        if !(check.angle_min_deg..=check.angle_max_deg).contains(&degrees) {
+            return Err(Rejection::Angle { corner, degrees });
+        }
+    }
+    if n == 3 {
+        return Ok(());
+    }
+    if !is_convex(points) {
+        return Err(Rejection::NotConvex);
+    }
+    if n == 4 {
+        let quad = [points[0], points[1], points[2], points[3]];
+        let folds = diagonal_dihedrals(&quad).ok_or(Rejection::Degenerate)?;
+        for (diagonal, f) in folds.into_iter().enumerate() {
+            let degrees = f.to_degrees();
+            if degrees > check.dihedral_max_deg {
+                return Err(Rejection::Dihedral { diagonal, degrees });
+            }
+        }
+        return Ok(());
+    }
+    let normal = unit_normal(points).ok_or(Rejection::Degenerate)?;
+    let c = vertex_centroid(points);
+    let mean_edge = (0..n).map(|i| (points[(i + 1) % n] - points[i]).norm()).sum::<f64>() / n as f64;
+    let deviation = points.iter().map(|p| (p - c).dot(&normal).abs()).fold(0.0, f64::max) / mean_edge;
+    if deviation > check.planarity_max {
+        return Err(Rejection::NonPlanar { deviation });
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quad(pts: [(f64, f64, f64); 4]) -> [Point3<f64>; 4] {
+        pts.map(|(x, y, z)| Point3::new(x, y, z))
+    }
+
+    #[test]
+    fn folded_square() {
+        // A unit square folded by 60° along its 0–2 diagonal: corner 1 rises out of the plane.
+        let fold = 60f64.to_radians();
+        let h = (0.5f64).sqrt();
+        // Corner 1 rotated about the diagonal (0,0)-(1,1) by `fold`.
+        let mid = Point3::new(0.5, 0.5, 0.0);
+        let away = nalgebra::Vector3::new(0.5, -0.5, 0.0).normalize();
+        let up = nalgebra::Vector3::z();
+        let p1 = mid + (away * fold.cos() + up * fold.sin()) * h;
+        let q = [Point3::new(0.0, 0.0, 0.0), p1, Point3::new(1.0, 1.0, 0.0), Point3::new(0.0, 1.0, 0.0)];
+        let folds = diagonal_dihedrals(&q).unwrap();
+        assert!((folds[0].to_degrees() - 60.0).abs() < 1e-9, "{folds:?}");
+        let got = check_polygon(&q, &PolygonCheck::default());
+        assert!(matches!(got, Err(Rejection::Dihedral { diagonal: 0, .. })), "{got:?}");
+        let loose = PolygonCheck { dihedral_max_deg: 90.0, ..PolygonCheck::default() };
+        assert_eq!(check_polygon(&q, &loose), Ok(()));
+    }
+
+    #[test]
+    fn rules_in_order() {
+        let c = PolygonCheck::default();
+        let flat = quad([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (2.0, 0.0, 0.0), (0.0, 1.0, 0.0)]);
+        assert!(matches!(check_polygon(&flat, &c), Err(Rejection::Angle { corner: 1, .. })));
+        let dup = quad([(0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 1.0, 0.0), (0.0, 1.0, 0.0)]);
+        assert_eq!(check_polygon(&dup, &c), Err(Rejection::Degenerate));
+        // A bow-tie with in-range 3-D corner angles is caught by the convexity rule.
+        let bow = quad([(0.0, 0.0, 0.0), (2.0, 0.0, 0.0), (0.0, 1.0, 0.0), (1.0, 1.0, 0.0)]);
+        assert_eq!(check_polygon(&bow, &PolygonCheck { angle_min_deg: 0.0, angle_max_deg: 180.0, ..c }), Err(Rejection::NotConvex));
+        let hex: Vec<_> = (0..6).map(|k| {
+            let t = f64::from(k) * std::f64::consts::TAU / 6.0;
+            Point3::new(t.cos(), t.sin(), if k % 2 == 0 { 0.3 } else { -0.3 })
+        }).collect();
+        let got = check_polygon(&hex, &c);
+        assert!(matches!(got, Err(Rejection::NonPlanar { .. })), "{got:?}");
+        let tri = [Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.0, 0.0), Point3::new(0.5, 0.8, 0.0)];
+        assert_eq!(check_polygon(&tri, &c), Ok(()));
+    }
+}

@@ -1,0 +1,601 @@
+//! Edmonds' weighted blossom algorithm (the primal-dual method with the O(n³) bookkeeping of
+//! Galil's survey and Van Rantwijk's well-known formulation): stages of alternating-tree search
+//! from every free vertex, blossom shrinking and expansion, and dual adjustments
+//! (δ₁ free-vertex duals, δ₂ S–free edges, δ₃ S–S edges, δ₄ T-blossom duals).
+//!
+//! Conventions: edge `k` has endpoints `2k` and `2k + 1`; `endpoint[p]` is a vertex and `p ^ 1`
+//! the other end of the same edge. Vertices are `0..n`, blossoms `n..2n`. Duals are in doubled
+//! units: `slack(k) = dual[i] + dual[j] − 2·w(k)` for edges between different top-level blossoms.
+//! With integer weights every quantity stays an integer.
+
+const NONE: i64 = -1;
+
+struct Solver<'a> {
+    n: usize,
+    edges: &'a [(u32, u32, i64)],
+    endpoint: Vec<u32>,
+    /// For each vertex, the remote endpoints of its edges.
+    neighbend: Vec<Vec<u32>>,
+    /// `mate[v]`: the remote endpoint of v's matched edge, or NONE.
+    mate: Vec<i64>,
+    /// 0 free, 1 S, 2 T; bit 4 marks blossoms during `scan_blossom`.
+    label: Vec<u8>,
+    labelend: Vec<i64>,
+    inblossom: Vec<u32>,
+    blossomparent: Vec<i64>,
+    blossomchilds: Vec<Vec<u32>>,
+    blossombase: Vec<i64>,
+    blossomendps: Vec<Vec<u32>>,
+    bestedge: Vec<i64>,
+    blossombestedges: Vec<Option<Vec<u32>>>,
+    unusedblossoms: Vec<u32>,
+    dual: Vec<i64>,
+    allowedge: Vec<bool>,
+    queue: Vec<u32>,
+    /// Scratch for `add_blossom`: best edge to each neighbouring S-blossom, and which were set.
+    bestedgeto: Vec<i64>,
+    touched: Vec<u32>,
+}
+
+/// Runs [`solve`] on a thread with a large stack: blossom recursion (augment, expand) can nest
+/// as deep as the blossom hierarchy, which long chains make deep.
+pub(super) fn solve_on_big_stack(n: usize, edges: &[(u32, u32, i64)]) -> (Vec<Option<u32>>, Vec<i64>, Vec<(Vec<u32>, i64)>) {
+    if n < 4096 {
+        return solve(n, edges);
+    }
+    std::thread::scope(|s| {
+        std::thread::Builder::new()
+            .stack_size(1 << 30)
+            .spawn_scoped(s, || solve(n, edges))
+            .expect("spawning the matching thread")
+            .join()
+            .expect("the matching thread panicked")
+    })
+}
+
+/// Maximum-weight matching of one graph (edges of positive weight). Returns each vertex's
+/// partner, the vertex duals and the blossoms with positive dual (leaves, dual).
+pub(super) fn solve(n: usize, edges: &[(u32, u32, i64)]) -> (Vec<Option<u32>>, Vec<i64>, Vec<(Vec<u32>, i64)>) {
+    if n == 0 {
+        return (Vec::new(), Vec::new(), Vec::new());
+    }
+    let mut s = Solver::new(n, edges);
+    s.run();
+    let mate = s.mate.iter().map(|&p| (p != NONE).then(|| s.endpoint[p as usize])).collect();
+    let mut blossoms = Vec::new();
+    for b in n..2 * n {
+        if s.blossombase[b] >= 0 && s.dual[b] > 0 {
+            let mut leaves = Vec::new();
+            s.leaves(b as u32, &mut leaves);
+            blossoms.push((leaves, s.dual[b]));
+        }
+    }
+    (mate, s.dual[..n].to_vec(), blossoms)
+}
+
+impl<'a> Solver<'a> {
+    fn new(n: usize, edges: &'a [(u32, u32, i64)]) -> Self {
+        let m = edges.len();
+        let mut endpoint = Vec::with_capacity(2 * m);
+        let mut neighbend = vec![Vec::new(); n];
+        for (k, &(i, j, _)) in edges.iter().enumerate() {
+            endpoint.push(i);
+            endpoint.push(j);
+            neighbend[i as usize].push(2 * k as u32 + 1);
+            neighbend[j as usize].push(2 * k as u32);
+        }
+        let max_weight = edges.iter().map(|e| e.2).max().unwrap_or(0).max(0);
+        let mut blossombase: Vec<i64> = (0..n as i64).collect();
+        blossombase.extend(std::iter::repeat_n(NONE, n));
+        let mut dual = vec![max_weight; n];
+        dual.extend(std::iter::repeat_n(0, n));
+        Self {
+            n,
+            edges,
+            endpoint,
+            neighbend,
+            mate: vec![NONE; n],
+            label: vec![0; 2 * n],
+            labelend: vec![NONE; 2 * n],
+            inblossom: (0..n as u32).collect(),
+            blossomparent: vec![NONE; 2 * n],
+            blossomchilds: vec![Vec::new(); 2 * n],
+            blossombase,
+            blossomendps: vec![Vec::new(); 2 * n],
+            bestedge: vec![NONE; 2 * n],
+            blossombestedges: vec![None; 2 * n],
+            unusedblossoms: (n as u32..2 * n as u32).rev().collect(),
+            dual,
+            allowedge: vec![false; m],
+            queue: Vec::new(),
+            bestedgeto: vec![NONE; 2 * n],
+            touched: Vec::new(),
+        }
+    }
+
+    fn slack(&self, k: usize) -> i64 {
+        let (i, j, w) = self.edges[k];
+        self.dual[i as usize] + self.dual[j as usize] - 2 * w
+    }
+
+    /// The vertices inside blossom (or vertex) `b`, appended to `out`.
+    fn leaves(&self, b: u32, out: &mut Vec<u32>) {
+        let mut stack = vec![b];
+        while let Some(t) = stack.pop() {
+            if (t as usize) < self.n {
+                out.push(t);
+            } else {
+                stack.extend(self.blossomchilds[t as usize].iter().rev());
+            }
+        }
+    }
+
+    fn leaves_vec(&self, b: u32) -> Vec<u32> {
+        let mut out = Vec::new();
+        self.leaves(b, &mut out);
+        out
+    }
+
+    /// Labels the top-level blossom of vertex `w` with `t` (1 = S, 2 = T), reached through
+    /// endpoint `p`; a T-blossom's mate becomes S.
+    fn assign_label(&mut self, w: u32, t: u8, p: i64) {
+        let b = self.inblossom[w as usize] as usize;
+        debug_assert!(self.label[w as usize] == 0 && self.label[b] == 0);
+        self.label[w as usize] = t;
+        self.label[b] = t;
+        self.labelend[w as usize] = p;
+        self.labelend[b] = p;
+        self.bestedge[w as usize] = NONE;
+        self.bestedge[b] = NONE;
+        if t == 1 {
+            let mut leaves = Vec::new();
+            self.leaves(b as u32, &mut leaves);
+            self.queue.extend(leaves);
+        } else {
+            let base = self.blossombase[b] as usize;
+            let mp = self.mate[base];
+            debug_assert!(mp >= 0, "a T-blossom's base is matched");
+            self.assign_label(self.endpoint[mp as usize], 1, mp ^ 1);
+        }
+    }
+
+    /// Traces back from `v` and `w` (both S) to a common blossom base (returned) or to two
+    /// different roots (returns NONE: an augmenting path exists).
+    fn scan_blossom(&mut self, v: u32, w: u32) -> i64 {
+        let mut path = Vec::new();
+        let mut base = NONE;
+        let (mut v, mut w) = (v as i64, w as i64);
+        while v != NONE || w != NONE {
+            let mut b = self.inblossom[v as usize] as usize;
+            if self.label[b] & 4 != 0 {
+                base = self.blossombase[b];
+                break;
+            }
+            debug_assert_eq!(self.label[b], 1);
+            path.push(b);
+            self.label[b] = 5;
+            if self.labelend[b] == NONE {
+                v = NONE;
+            } else {
+                v = i64::from(self.endpoint[self.labelend[b] as usize]);
+                b = self.inblossom[v as usize] as usize;
+                debug_assert_eq!(self.label[b], 2);
+                v = i64::from(self.endpoint[self.labelend[b] as usize]);
+            }
+            if w != NONE {
+                std::mem::swap(&mut v, &mut w);
+            }
+        }
+        for b in path {
+            self.label[b] = 1;
+        }
+        base
+    }
+
+    /// Shrinks the cycle closed by edge `k` through `base` into a new S-blossom.
+    fn add_blossom(&mut self, base: u32, k: usize) {
+        let (v, w, _) = self.edges[k];
+        let bb = self.inblossom[base as usize];
+        let mut bv = self.inblossom[v as usize];
+        let mut bw = self.inblossom[w as usize];
+        let b = self.unusedblossoms.pop().expect("at most n blossoms exist at once") as usize;
+        self.blossombase[b] = i64::from(base);
+        self.blossomparent[b] = NONE;
+        self.blossomparent[bb as usize] = b as i64;
+        let mut path: Vec<u32> = Vec::new();
+        let mut endps: Vec<u32> = Vec::new();
+        while bv != bb {
+            self.blossomparent[bv as usize] = b as i64;
+            path.push(bv);
+            let le = self.labelend[bv as usize];
+            endps.push(le as u32);
+            let vv = self.endpoint[le as usize];
+            bv = self.inblossom[vv as usize];
+        }
+        path.push(bb);
+        path.reverse();
+        endps.reverse();
+        endps.push(2 * k as u32);
+        while bw != bb {
+            self.blossomparent[bw as usize] = b as i64;
+            path.push(bw);
+            let le = self.labelend[bw as usize];
+            endps.push((le ^ 1) as u32);
+            let ww = self.endpoint[le as usize];
+            bw = self.inblossom[ww as usize];
+        }
+        debug_assert_eq!(self.label[bb as usize], 1);
+        self.label[b] = 1;
+        self.labelend[b] = self.labelend[bb as usize];
+        self.dual[b] = 0;
+        let leaves = {
+            let mut out = Vec::new();
+            for &c in &path {
+                self.leaves(c, &mut out);
+            }
+            out
+        };
+        for &leaf in &leaves {
+            if self.label[self.inblossom[leaf as usize] as usize] == 2 {
+                // A former T-vertex is now inside an S-blossom: scan its edges.
+                self.queue.push(leaf);
+            }
+            self.inblossom[leaf as usize] = b as u32;
+        }
+        // The least-slack edge from the new blossom to each neighbouring S-blossom.
+        for &child in &path {
+            let lists: Vec<Vec<u32>> = match self.blossombestedges[child as usize].take() {
+                Some(list) => vec![list],
+                None => self
+                    .leaves_vec(child)
+                    .iter()
+                    .map(|&leaf| self.neighbend[leaf as usize].iter().map(|&p| p / 2).collect())
+                    .collect(),
+            };
+            for list in lists {
+                for k in list {
+                    let (mut i, mut j, _) = self.edges[k as usize];
+                    if self.inblossom[j as usize] as usize == b {
+                        std::mem::swap(&mut i, &mut j);
+                    }
+                    let bj = self.inblossom[j as usize] as usize;
+                    let _ = i;
+                    if bj != b && self.label[bj] == 1 {
+                        let cur = self.bestedgeto[bj];
+                        if cur == NONE {
+                            self.touched.push(bj as u32);
+                        }
+                        if cur == NONE || self.slack(k as usize) < self.slack(cur as usize) {
+                            self.bestedgeto[bj] = i64::from(k);
+                        }
+                    }
+                }
+            }
+            self.bestedge[child as usize] = NONE;
+        }
+        let mut best_list = Vec::with_capacity(self.touched.len());
+        let touched = std::mem::take(&mut self.touched);
+        for &bj in &touched {
+            best_list.push(self.bestedgeto[bj as usize] as u32);
+            self.bestedgeto[bj as usize] = NONE;
+        }
+        self.touched = touched;
+        self.touched.clear();
+        // Deterministic order: by edge index.
+        best_list.sort_unstable();
+        self.bestedge[b] = NONE;
+        for &k in &best_list {
+            let cur = self.bestedge[b];
+            if cur == NONE || self.slack(k as usize) < self.slack(cur as usize) {
+                self.bestedge[b] = i64::from(k);
+            }
+        }
+        self.blossombestedges[b] = Some(best_list);
+        self.blossomchilds[b] = path;
+        self.blossomendps[b] = endps;
+    }
+
+    /// Expands blossom `b` into its children; in mid-stage (`endstage == false`) a T-blossom's
+    /// children on the even path are relabelled.
+    fn expand_blossom(&mut self, b: usize, endstage: bool) {
+        let childs = self.blossomchilds[b].clone();
+        for &s in &childs {
+            let s = s as usize;
+            self.blossomparent[s] = NONE;
+            if s < self.n {
+                self.inblossom[s] = s as u32;
+            } else if endstage && self.dual[s] == 0 {
+                self.expand_blossom(s, endstage);
+            } else {
+                for leaf in self.leaves_vec(s as u32) {
+                    self.inblossom[leaf as usize] = s as u32;
+                }
+            }
+        }
+        if !endstage && self.label[b] == 2 {
+            let len = childs.len() as i64;
+            let at = |j: i64| childs[j.rem_euclid(len) as usize];
+            let endps = self.blossomendps[b].clone();
+            let endp_at = |j: i64| endps[j.rem_euclid(len) as usize];
+            let entry_vertex = self.endpoint[(self.labelend[b] ^ 1) as usize];
+            let entrychild = self.inblossom[entry_vertex as usize];
+            let mut j = childs.iter().position(|&c| c == entrychild).expect("the entry child is a child") as i64;
+            let (jstep, endptrick): (i64, i64) = if j & 1 != 0 {
+                j -= len;
+                (1, 0)
+            } else {
+                (-1, 1)
+            };
+            let mut p = self.labelend[b];
+            while j != 0 {
+                let v1 = self.endpoint[(p ^ 1) as usize];
+                self.label[v1 as usize] = 0;
+                let q = i64::from(endp_at(j - endptrick)) ^ endptrick ^ 1;
+                let v2 = self.endpoint[q as usize];
+                self.label[v2 as usize] = 0;
+                self.assign_label(v1, 2, p);
+                self.allowedge[(endp_at(j - endptrick) / 2) as usize] = true;
+                j += jstep;
+                p = i64::from(endp_at(j - endptrick)) ^ endptrick;
+                self.allowedge[(p / 2) as usize] = true;
+                j += jstep;
+            }
+            let bv = at(j) as usize;
+            let v = self.endpoint[(p ^ 1) as usize] as usize;
+            self.label[v] = 2;
+            self.label[bv] = 2;
+            self.labelend[v] = p;
+            self.labelend[bv] = p;
+            self.bestedge[bv] = NONE;
+            j += jstep;
+            while at(j) != entrychild {
+                let bv = at(j);
+                if self.label[bv as usize] == 1 {
+                    j += jstep;
+                    continue;
+                }
+                let labelled = self.leaves_vec(bv).into_iter().find(|&v| self.label[v as usize] != 0);
+                if let Some(v) = labelled {
+                    debug_assert_eq!(self.label[v as usize], 2);
+                    debug_assert_eq!(self.inblossom[v as usize], bv);
+                    self.label[v as usize] = 0;
+                    let base = self.blossombase[bv as usize] as usize;
+                    let partner = self.endpoint[self.mate[base] as usize];
+                    self.label[partner as usize] = 0;
+                    let le = self.labelend[v as usize];
+                    self.assign_label(v, 2, le);
+                }
+                j += jstep;
+            }
+        }
+        self.label[b] = 0;
+        self.labelend[b] = NONE;
+        self.blossomchilds[b].clear();
+        self.blossomendps[b].clear();
+        self.blossombase[b] = NONE;
+        self.blossombestedges[b] = None;
+        self.bestedge[b] = NONE;
+        self.unusedblossoms.push(b as u32);
+    }
+
+    /// Swaps matched and unmatched edges along the even path from vertex `v` to the base of
+    /// blossom `b`, and makes `v`'s child the new base.
+    fn augment_blossom(&mut self, b: usize, v: u32) {
+        let mut t = v as usize;
+        while self.blossomparent[t] != b as i64 {
+            t = self.blossomparent[t] as usize;
+        }
+        if t >= self.n {
+            self.augment_blossom(t, v);
+        }
+        let len = self.blossomchilds[b].len() as i64;
+        let i = self.blossomchilds[b].iter().position(|&c| c as usize == t).expect("t is a child of b") as i64;
+        let mut j = i;
+        let (jstep, endptrick): (i64, i64) = if i & 1 != 0 {
+            j -= len;
+            (1, 0)
+        } else {
+            (-1, 1)
+        };
+        while j != 0 {
+            j += jstep;
+            let t1 = self.blossomchilds[b][j.rem_euclid(len) as usize] as usize;
+            let p = i64::from(self.blossomendps[b][(j - endptrick).rem_euclid(len) as usize]) ^ endptrick;
+            if t1 >= self.n {
+                self.augment_blossom(t1, self.endpoint[p as usize]);
+            }
+            j += jstep;
+            let t2 = self.blossomchilds[b][j.rem_euclid(len) as usize] as usize;
+            if t2 >= self.n {
+                self.augment_blossom(t2, self.endpoint[(p ^ 1) as usize]);
+            }
+            self.mate[self.endpoint[p as usize] as usize] = p ^ 1;
+            self.mate[self.endpoint[(p ^ 1) as usize] as usize] = p;
+        }
+        self.blossomchilds[b].rotate_left(i as usize);
+        self.blossomendps[b].rotate_left(i as usize);
+        self.blossombase[b] = self.blossombase[self.blossomchilds[b][0] as usize];
+        debug_assert_eq!(self.blossombase[b], i64::from(v));
+    }
+
+    /// Augments along the path through edge `k` between two S-vertices of different trees.
+    fn augment_matching(&mut self, k: usize) {
+        let (v, w, _) = self.edges[k];
+        for (s0, p0) in [(v, 2 * k as i64 + 1), (w, 2 * k as i64)] {
+            let (mut s, mut p) = (s0, p0);
+            loop {
+                let bs = self.inblossom[s as usize] as usize;
+                debug_assert_eq!(self.label[bs], 1);
+                if bs >= self.n {
+                    self.augment_blossom(bs, s);
+                }
+                self.mate[s as usize] = p;
+                if self.labelend[bs] == NONE {
+                    break;
+                }
+                let t = self.endpoint[self.labelend[bs] as usize];
+                let bt = self.inblossom[t as usize] as usize;
+                debug_assert_eq!(self.label[bt], 2);
+                let le = self.labelend[bt];
+                s = self.endpoint[le as usize];
+                let j = self.endpoint[(le ^ 1) as usize];
+                if bt >= self.n {
+                    self.augment_blossom(bt, j);
+                }
+                self.mate[j as usize] = le;
+                p = le ^ 1;
+            }
+        }
+    }
+
+    fn run(&mut self) {
+        let n = self.n;
+        loop {
+            // A new stage: every free vertex is the S-root of its own tree.
+            self.label.fill(0);
+            self.bestedge.fill(NONE);
+            for b in n..2 * n {
+                self.blossombestedges[b] = None;
+            }
+            self.allowedge.fill(false);
+            self.queue.clear();
+            for v in 0..n {
+                if self.mate[v] == NONE && self.label[self.inblossom[v] as usize] == 0 {
+                    self.assign_label(v as u32, 1, NONE);
+                }
+            }
+            let mut augmented = false;
+            loop {
+                while let Some(v) = self.queue.pop() {
+                    debug_assert_eq!(self.label[self.inblossom[v as usize] as usize], 1);
+                    for idx in 0..self.neighbend[v as usize].len() {
+                        let p = self.neighbend[v as usize][idx];
+                        let k = (p / 2) as usize;
+                        let w = self.endpoint[p as usize];
+                        if self.inblossom[v as usize] == self.inblossom[w as usize] {
+                            continue;
+                        }
+                        let mut kslack = 0;
+                        if !self.allowedge[k] {
+                            kslack = self.slack(k);
+                            if kslack <= 0 {
+                                self.allowedge[k] = true;
+                            }
+                        }
+                        let bw = self.inblossom[w as usize] as usize;
+                        if self.allowedge[k] {
+                            if self.label[bw] == 0 {
+                                self.assign_label(w, 2, i64::from(p ^ 1));
+                            } else if self.label[bw] == 1 {
+                                let base = self.scan_blossom(v, w);
+                                if base >= 0 {
+                                    self.add_blossom(base as u32, k);
+                                } else {
+                                    self.augment_matching(k);
+                                    augmented = true;
+                                    break;
+                                }
+                            } else if self.label[w as usize] == 0 {
+                                debug_assert_eq!(self.label[bw], 2);
+                                self.label[w as usize] = 2;
+                                self.labelend[w as usize] = i64::from(p ^ 1);
+                            }
+                        } else if self.label[bw] == 1 {
+                            let b = self.inblossom[v as usize] as usize;
+                            if self.bestedge[b] == NONE || kslack < self.slack(self.bestedge[b] as usize) {
+                                self.bestedge[b] = k as i64;
+                            }
+                        } else if self.label[w as usize] == 0
+                            && (self.bestedge[w as usize] == NONE || kslack < self.slack(self.bestedge[w as usize] as usize))
+                        {
+                            self.bestedge[w as usize] = k as i64;
+                        }
+                    }
+                    if augmented {
+                        break;
+                    }
+                }
+                if augmented {
+                    break;
+                }
+                // No augmenting path with the current duals: find the largest safe dual change.
+                let mut delta = self.dual[..n].iter().copied().min().unwrap_or(0);
+                let mut delta_type = 1;
+                let mut delta_edge = NONE;
+                let mut delta_blossom = NONE;
+                for v in 0..n {
+                    if self.label[self.inblossom[v] as usize] == 0 && self.bestedge[v] != NONE {
+                        let d = self.slack(self.bestedge[v] as usize);
+                        if d < delta {
+                            delta = d;
+                            delta_type = 2;
+                            delta_edge = self.bestedge[v];
+                        }
+                    }
+                }
+                for b in 0..2 * n {
+                    if self.blossomparent[b] == NONE && self.label[b] == 1 && self.bestedge[b] != NONE {
+                        let kslack = self.slack(self.bestedge[b] as usize);
+                        debug_assert_eq!(kslack % 2, 0, "S–S slack is even with integer weights");
+                        let d = kslack / 2;
+                        if d < delta {
+                            delta = d;
+                            delta_type = 3;
+                            delta_edge = self.bestedge[b];
+                        }
+                    }
+                }
+                for b in n..2 * n {
+                    if self.blossombase[b] >= 0 && self.blossomparent[b] == NONE && self.label[b] == 2 && self.dual[b] < delta {
+                        delta = self.dual[b];
+                        delta_type = 4;
+                        delta_blossom = b as i64;
+                    }
+                }
+                for v in 0..n {
+                    match self.label[self.inblossom[v] as usize] {
+                        1 => self.dual[v] -= delta,
+                        2 => self.dual[v] += delta,
+                        _ => {}
+                    }
+                }
+                for b in n..2 * n {
+                    if self.blossombase[b] >= 0 && self.blossomparent[b] == NONE {
+                        match self.label[b] {
+                            1 => self.dual[b] += delta,
+                            2 => self.dual[b] -= delta,
+                            _ => {}
+                        }
+                    }
+                }
+                match delta_type {
+                    1 => break,
+                    2 => {
+                        let k = delta_edge as usize;
+                        self.allowedge[k] = true;
+                        let (mut i, j, _) = self.edges[k];
+                        if self.label[self.inblossom[i as usize] as usize] == 0 {
+                            i = j;
+                        }
+                        self.queue.push(i);
+                    }
+                    3 => {
+                        let k = delta_edge as usize;
+                        self.allowedge[k] = true;
+                        self.queue.push(self.edges[k].0);
+                    }
+                    _ => self.expand_blossom(delta_blossom as usize, false),
+                }
+            }
+            if !augmented {
+                break;
+            }
+            // End of stage: expand S-blossoms whose dual reached zero.
+            for b in n..2 * n {
+                if self.blossomparent[b] == NONE && self.blossombase[b] >= 0 && self.label[b] == 1 && self.dual[b] == 0 {
+                    self.expand_blossom(b, true);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,221 @@
+//! Maximum-weight matching on general graphs with integer weights.
+//!
+//! - [`max_weight_matching`]: exact, Edmonds' primal-dual blossom algorithm, each connected
+//!   component solved on its own (in parallel); returns the matching and its dual solution.
+//! - [`verify_optimal`]: certifies a matching optimal from its duals by complementary
+//!   slackness, independently of how it was found.
+//! - [`greedy_matching`]: heaviest edge first (the paper's ablation; at least half the optimum).
+//! - [`brute_force_matching`]: exhaustive search, the reference for small graphs in tests.
+//!
+//! Weights are integers so that optimality is exact; edges of weight ≤ 0 never improve a
+//! maximum-weight matching and are ignored.
+
+mod blossom;
+mod brute;
+mod greedy;
+mod verify;
+
+pub use brute::brute_force_matching;
+pub use greedy::greedy_matching;
+pub use verify::verify_optimal;
+
+use rayon::prelude::*;
+
+use crate::Tri2QuadError;
+
+/// An undirected graph with integer edge weights.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Graph {
+    n_vertices: usize,
+    edges: Vec<(u32, u32, i64)>,
+}
+
+impl Graph {
+    /// A graph on `n_vertices` vertices.
+    ///
+    /// # Errors
+    /// [`Tri2QuadError::Graph`] for an endpoint out of range, a self-loop, or a weight whose
+    /// magnitude exceeds 2^52 (duals must stay exact in `i64`).
+    pub fn new(n_vertices: usize, edges: Vec<(u32, u32, i64)>) -> Result<Self, Tri2QuadError> {
+        for (k, &(u, v, w)) in edges.iter().enumerate() {
+            if u as usize >= n_vertices || v as usize >= n_vertices {
+                return Err(Tri2QuadError::Graph(format!("edge {k}: ({u}, {v}) has an endpoint out of range ({n_vertices} vertices)")));
+            }
+            if u == v {
+                return Err(Tri2QuadError::Graph(format!("edge {k}: self-loop at vertex {u}")));
+            }
+            if w.unsigned_abs() > 1 << 52 {
+                return Err(Tri2QuadError::Graph(format!("edge {k}: weight {w} exceeds 2^52 in magnitude")));
+            }
+        }
+        Ok(Self { n_vertices, edges })
+    }
+
+    /// Number of vertices.
+    pub fn n_vertices(&self) -> usize {
+        self.n_vertices
+    }
+
+    /// The edges `(u, v, weight)`.
+    pub fn edges(&self) -> &[(u32, u32, i64)] {
+        &self.edges
+    }
+
+    /// Parses the DIMACS-like `.edge` format of the matching test graphs: `p edge N M`, then
+    /// `e U V W` lines with 1-based vertices.
+    ///
+    /// # Errors
+    /// [`Tri2QuadError::Graph`] naming the line.
+    pub fn parse_edge_format(text: &str) -> Result<Self, Tri2QuadError> {
+        let err = |line: usize, m: &str| Tri2QuadError::Graph(format!("line {line}: {m}"));
+        let mut n = None;
+        let mut edges = Vec::new();
+        for (i, line) in text.lines().enumerate() {
+            let t: Vec<&str> = line.split_whitespace().collect();
+            match t.as_slice() {
+                [] => {}
+                ["c", ..] => {}
+                ["p", "edge", nv, _] => n = Some(nv.parse::<usize>().map_err(|_| err(i + 1, "bad vertex count"))?),
+                ["e", u, v, w] => {
+                    let p = |s: &str| s.parse::<i64>().map_err(|_| err(i + 1, "bad number"));
+                    let (u, v, w) = (p(u)?, p(v)?, p(w)?);
+                    if u < 1 || v < 1 {
+                        return Err(err(i + 1, "vertices are 1-based"));
+                    }
+                    edges.push(((u - 1) as u32, (v - 1) as u32, w));
+                }
+                _ => return Err(err(i + 1, "expected `p edge N M` or `e U V W`")),
+            }
+        }
+        Self::new(n.ok_or_else(|| err(1, "no `p edge` line"))?, edges)
+    }
+}
+
+/// A matching: each vertex's partner, if any.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Matching {
+    /// `mate[v]` is `v`'s partner.
+    pub mate: Vec<Option<u32>>,
+    /// Total weight of the matched edges (with multi-edges, the heaviest between each pair).
+    pub weight: i64,
+}
+
+impl Matching {
+    /// The matched pairs `(u, v)` with `u < v`, in order of `u`.
+    pub fn pairs(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
+        self.mate.iter().enumerate().filter_map(|(u, m)| m.filter(|&v| (u as u32) < v).map(|v| (u as u32, v)))
+    }
+}
+
+/// A dual solution of the matching LP with odd-set constraints, in doubled units: for every
+/// edge `(u, v, w)`, `vertex[u] + vertex[v] + 2·Σ z(B) ≥ 2w` over the blossoms `B` holding both
+/// ends. [`verify_optimal`] checks it.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Duals {
+    /// One value per vertex.
+    pub vertex: Vec<i64>,
+    /// The blossoms with their vertex sets (a laminar family of odd sets) and dual values.
+    pub blossoms: Vec<(Vec<u32>, i64)>,
+}
+
+/// The exact maximum-weight matching and its duals.
+///
+/// Each connected component (over edges of positive weight) is solved independently by the
+/// blossom algorithm, in parallel with rayon; components are merged in vertex order, so the
+/// result does not depend on the number of threads.
+///
+/// ```
+/// use ql_tri2quad::matching::{Graph, max_weight_matching, verify_optimal};
+///
+/// // A path a–b–c–d: the two outer edges (3 + 3) beat the middle one (5).
+/// let g = Graph::new(4, vec![(0, 1, 3), (1, 2, 5), (2, 3, 3)])?;
+/// let (m, duals) = max_weight_matching(&g);
+/// assert_eq!(m.weight, 6);
+/// assert_eq!(m.pairs().collect::<Vec<_>>(), vec![(0, 1), (2, 3)]);
+/// verify_optimal(&g, &m, &duals)?;
+/// # Ok::<(), ql_tri2quad::Tri2QuadError>(())
+/// ```
+pub fn max_weight_matching(graph: &Graph) -> (Matching, Duals) {
+    let n = graph.n_vertices;
+    let positive: Vec<(u32, u32, i64)> = graph.edges.iter().copied().filter(|e| e.2 > 0).collect();
+    let components = components(n, &positive);
+    let solved: Vec<(Vec<u32>, Vec<Option<u32>>, Vec<i64>, Vec<(Vec<u32>, i64)>)> = components
+        .into_par_iter()
+        .map(|(vertices, edges)| {
+            let (mate, dual, blossoms) = blossom::solve_on_big_stack(vertices.len(), &edges);
+            (vertices, mate, dual, blossoms)
+        })
+        .collect();
+    let mut mate = vec![None; n];
+    let mut vertex = vec![0; n];
+    let mut blossoms = Vec::new();
+    for (vertices, local_mate, local_dual, local_blossoms) in solved {
+        for (i, &v) in vertices.iter().enumerate() {
+            mate[v as usize] = local_mate[i].map(|j| vertices[j as usize]);
+            vertex[v as usize] = local_dual[i];
+        }
+        for (members, z) in local_blossoms {
+            blossoms.push((members.into_iter().map(|i| vertices[i as usize]).collect(), z));
+        }
+    }
+    let matching = Matching { weight: matching_weight(graph, &mate), mate };
+    (matching, Duals { vertex, blossoms })
+}
+
+/// The weight of a mate array: for each matched pair, its heaviest edge.
+pub(crate) fn matching_weight(graph: &Graph, mate: &[Option<u32>]) -> i64 {
+    let mut best: std::collections::HashMap<(u32, u32), i64> = std::collections::HashMap::new();
+    for &(u, v, w) in &graph.edges {
+        if mate[u as usize] == Some(v) {
+            let key = (u.min(v), u.max(v));
+            let e = best.entry(key).or_insert(w);
+            *e = (*e).max(w);
+        }
+    }
+    best.values().sum()
+}
+
+/// Connected components with at least one edge: their vertices (ascending) and their edges
+/// renumbered to local indices.
+fn components(n: usize, edges: &[(u32, u32, i64)]) -> Vec<(Vec<u32>, Vec<(u32, u32, i64)>)> {
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(p: &mut [u32], mut v: u32) -> u32 {
+        while p[v as usize] != v {
+            p[v as usize] = p[p[v as usize] as usize];
+            v = p[v as usize];
+        }
+        v
+    }
+    for &(u, v, _) in edges {
+        let (a, b) = (find(&mut parent, u), find(&mut parent, v));
+        if a != b {
+            parent[a.max(b) as usize] = a.min(b);
+        }
+    }
+    let mut id = vec![u32::MAX; n];
+    let mut local = vec![0u32; n];
+    let mut out: Vec<(Vec<u32>, Vec<(u32, u32, i64)>)> = Vec::new();
+    let mut has_edge = vec![false; n];
+    for &(u, v, _) in edges {
+        has_edge[u as usize] = true;
+        has_edge[v as usize] = true;
+    }
+    for v in 0..n as u32 {
+        if !has_edge[v as usize] {
+            continue;
+        }
+        let r = find(&mut parent, v) as usize;
+        if id[r] == u32::MAX {
+            id[r] = out.len() as u32;
+            out.push((Vec::new(), Vec::new()));
+        }
+        let c = &mut out[id[r] as usize];
+        local[v as usize] = c.0.len() as u32;
+        c.0.push(v);
+    }
+    for &(u, v, w) in edges {
+        let c = id[find(&mut parent, u) as usize] as usize;
+        out[c].1.push((local[u as usize], local[v as usize], w));
+    }
+    out
+}

@@ -1,0 +1,94 @@
+//! The exact matching against known optima, brute force, and rustworkx-core as an oracle.
+
+use std::path::PathBuf;
+
+use proptest::prelude::*;
+use ql_tri2quad::matching::{Graph, brute_force_matching, greedy_matching, max_weight_matching, verify_optimal};
+
+fn graphs_dir() -> PathBuf {
+    // The shared data sits beside the checkout (`../shared`), in CI as in development.
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/matching-graphs");
+    assert!(dir.is_dir(), "missing {}: the matching test graphs are part of the shared data", dir.display());
+    dir
+}
+
+#[test]
+fn every_test_graph_reaches_its_known_optimum() {
+    let mut names: Vec<PathBuf> = std::fs::read_dir(graphs_dir())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "edge"))
+        .collect();
+    names.sort();
+    assert_eq!(names.len(), 12, "expected the 12 graphs of the shared data");
+    for path in names {
+        let graph = Graph::parse_edge_format(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let out = std::fs::read_to_string(path.with_extension("out")).unwrap();
+        let optimum: i64 = out.lines().find_map(|l| l.strip_prefix("s ")).unwrap().trim().parse().unwrap();
+        let start = std::time::Instant::now();
+        let (m, duals) = max_weight_matching(&graph);
+        eprintln!("{}: {:.2} s", path.file_name().unwrap().to_string_lossy(), start.elapsed().as_secs_f64());
+        assert_eq!(m.weight, optimum, "{}", path.display());
+        verify_optimal(&graph, &m, &duals).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let greedy = greedy_matching(&graph);
+        assert!(greedy.weight <= m.weight && 2 * greedy.weight >= m.weight, "{}", path.display());
+    }
+}
+
+fn random_graph(max_n: usize, max_w: i64) -> impl Strategy<Value = Graph> {
+    (2..=max_n).prop_flat_map(move |n| {
+        proptest::collection::vec((0..n as u32, 0..n as u32, 1..=max_w), 0..3 * n)
+            .prop_map(move |edges| Graph::new(n, edges.into_iter().filter(|e| e.0 != e.1).collect()).unwrap())
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(400))]
+
+    #[test]
+    fn blossom_equals_brute_force(graph in random_graph(14, 20)) {
+        let (m, duals) = max_weight_matching(&graph);
+        let brute = brute_force_matching(&graph).unwrap();
+        prop_assert_eq!(m.weight, brute.weight);
+        verify_optimal(&graph, &m, &duals).unwrap();
+        prop_assert!(greedy_matching(&graph).weight <= m.weight);
+    }
+
+    #[test]
+    fn blossom_equals_rustworkx(graph in random_graph(80, 1000)) {
+        let (m, duals) = max_weight_matching(&graph);
+        verify_optimal(&graph, &m, &duals).unwrap();
+        let mut g = rustworkx_core::petgraph::graph::UnGraph::<(), i128>::new_undirected();
+        let nodes: Vec<_> = (0..graph.n_vertices()).map(|_| g.add_node(())).collect();
+        for &(u, v, w) in graph.edges() {
+            g.add_edge(nodes[u as usize], nodes[v as usize], i128::from(w));
+        }
+        let pairs = rustworkx_core::max_weight_matching::max_weight_matching(
+            &g, false, |e| Ok::<i128, std::convert::Infallible>(*e.weight()), true,
+        ).unwrap();
+        // The oracle's weight: for each pair, the heaviest parallel edge.
+        let oracle: i64 = pairs.iter().map(|&(a, b)| {
+            let (a, b) = (a as u32, b as u32);
+            graph.edges().iter().filter(|e| (e.0 == a && e.1 == b) || (e.0 == b && e.1 == a)).map(|e| e.2).max().unwrap()
+        }).sum();
+        prop_assert_eq!(m.weight, oracle);
+    }
+}
+
+#[test]
+fn certificate_rejects_a_suboptimal_matching() {
+    let g = Graph::new(4, vec![(0, 1, 3), (1, 2, 5), (2, 3, 3)]).unwrap();
+    let (m, duals) = max_weight_matching(&g);
+    let greedy = greedy_matching(&g);
+    assert!(verify_optimal(&g, &m, &duals).is_ok());
+    assert!(verify_optimal(&g, &greedy, &duals).is_err());
+}
+
+#[test]
+fn odd_cycles_form_blossoms() {
+    // A triangle with a pendant edge, and a pentagon: both need blossoms.
+    let g = Graph::new(8, vec![(0, 1, 6), (1, 2, 6), (2, 0, 6), (2, 3, 2), (3, 4, 4), (4, 5, 4), (5, 6, 4), (6, 7, 4), (7, 3, 4)]).unwrap();
+    let (m, duals) = max_weight_matching(&g);
+    assert_eq!(m.weight, brute_force_matching(&g).unwrap().weight);
+    verify_optimal(&g, &m, &duals).unwrap();
+}
