@@ -184,3 +184,86 @@ fn detokenize_reports_bad_sequences_and_never_overwrites() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("refusing to write"));
     assert!(std::fs::read_to_string(&bad).unwrap().contains("3072"), "the input is intact");
 }
+
+/// A torus of 24 × 8 quads split along alternating diagonals, written as OBJ.
+fn triangulated_torus(path: &Path) {
+    use ql_mesh::generators::{TorusParams, torus};
+    let quads = torus(&TorusParams { major_radius: 2.0, minor_radius: 0.6, major_segments: 24, minor_segments: 8 }).unwrap();
+    let mut tris = Vec::new();
+    for (k, f) in quads.faces().enumerate() {
+        let [a, b, c, d] = [f[0], f[1], f[2], f[3]];
+        if k % 2 == 0 {
+            tris.extend([[a, b, c], [a, c, d]]);
+        } else {
+            tris.extend([[a, b, d], [b, c, d]]);
+        }
+    }
+    let mesh = ql_mesh::PolyMesh::from_triangles(quads.positions().to_vec(), &tris).unwrap();
+    ql_mesh::write_mesh(path, &mesh).unwrap();
+}
+
+#[test]
+fn tri2quad_converts_and_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("torus_tri.obj");
+    triangulated_torus(&input);
+    let before = std::fs::read(&input).unwrap();
+    let out = dir.path().join("torus_quad.ply");
+    let report = dir.path().join("report.json");
+    run_ok(&["tri2quad", input.to_str().unwrap(), "-o", out.to_str().unwrap(), "--json", report.to_str().unwrap()]);
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    for key in ["quads", "triangles", "quad_ratio", "objective", "optimal", "seconds"] {
+        assert!(r.get(key).is_some(), "missing `{key}` in {r}");
+    }
+    assert_eq!((r["quads"].as_u64(), r["triangles"].as_u64(), r["optimal"].as_bool()), (Some(192), Some(0), Some(true)));
+    assert_eq!(info_json(&out)["quads"], 192);
+    assert_eq!(std::fs::read(&input).unwrap(), before, "the input is never touched");
+    // Greedy gives an objective no higher than the global one.
+    let greedy_report = dir.path().join("greedy.json");
+    run_ok(&["tri2quad", input.to_str().unwrap(), "-o", dir.path().join("g.obj").to_str().unwrap(), "--greedy", "--json", greedy_report.to_str().unwrap()]);
+    let g: Value = serde_json::from_str(&std::fs::read_to_string(&greedy_report).unwrap()).unwrap();
+    assert!(g["objective_int"].as_i64() <= r["objective_int"].as_i64());
+    assert_eq!(g["optimal"], Value::Null);
+    // Writing over the input is refused.
+    let refused = run(&["tri2quad", input.to_str().unwrap(), "-o", input.to_str().unwrap()]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("refusing to write"));
+}
+
+#[test]
+fn tri2quad_batches_directories_manifests_and_shards() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in");
+    std::fs::create_dir_all(input.join("nested")).unwrap();
+    for name in ["a.obj", "b.off", "nested/c.ply", "nested/d.obj"] {
+        triangulated_torus(&input.join(name));
+    }
+    std::fs::write(input.join("notes.txt"), "not a mesh").unwrap();
+    let out = dir.path().join("out");
+    let report = dir.path().join("batch.json");
+    run_ok(&["tri2quad", input.to_str().unwrap(), "-o", out.to_str().unwrap(), "--json", report.to_str().unwrap()]);
+    let entries: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(entries.as_array().unwrap().len(), 4);
+    for name in ["a.obj", "b.off", "nested/c.ply", "nested/d.obj"] {
+        assert_eq!(info_json(&out.join(name))["quads"], 192, "{name}");
+    }
+    // Shards 0/2 and 1/2 split the sorted list between them.
+    let (s0, s1) = (dir.path().join("s0"), dir.path().join("s1"));
+    run_ok(&["tri2quad", input.to_str().unwrap(), "-o", s0.to_str().unwrap(), "--shard", "0/2"]);
+    run_ok(&["tri2quad", input.to_str().unwrap(), "-o", s1.to_str().unwrap(), "--shard", "1/2"]);
+    assert!(s0.join("a.obj").exists() && s0.join("nested/c.ply").exists());
+    assert!(s1.join("b.off").exists() && s1.join("nested/d.obj").exists());
+    assert!(!s0.join("b.off").exists() && !s1.join("a.obj").exists());
+    // A manifest lists files relative to itself; a bad file fails the batch but not the others.
+    std::fs::write(input.join("bad.obj"), "v 0 0 0\nf 1 2 3\n").unwrap();
+    let manifest = input.join("list.txt");
+    std::fs::write(&manifest, "# two meshes\na.obj\nbad.obj\n").unwrap();
+    let m_out = dir.path().join("m");
+    let failed = run(&["tri2quad", manifest.to_str().unwrap(), "-o", m_out.to_str().unwrap()]);
+    assert!(!failed.status.success());
+    let err = String::from_utf8_lossy(&failed.stderr);
+    assert!(err.contains("bad.obj") && err.contains("line 2") && err.contains("1 meshes failed"), "{err}");
+    assert!(m_out.join("a.obj").exists());
+    // Never into the input directory.
+    assert!(!run(&["tri2quad", input.to_str().unwrap(), "-o", input.to_str().unwrap()]).status.success());
+}

@@ -5,6 +5,7 @@ mod generate;
 mod info;
 mod output;
 mod tokens;
+mod tri2quad;
 
 use std::path::PathBuf;
 
@@ -66,6 +67,9 @@ enum Command {
         #[arg(short, long)]
         output: PathBuf,
     },
+    /// Merge triangle pairs into quads by an exact maximum-weight matching (the Tri-to-Quad
+    /// operator); also converts a directory or manifest of meshes in parallel.
+    Tri2quad(tri2quad::Args),
     /// Write a quad-dominant primitive.
     Primitive {
         #[command(subcommand)]
@@ -92,6 +96,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Info { mesh, json } => info::run(&mesh, json),
         Command::Tokenize { mesh, mode, shared_vocab, json } => tokens::tokenize(&mesh, mode, shared_vocab, json),
         Command::Detokenize { tokens: input, output } => tokens::detokenize(&input, &output),
+        Command::Tri2quad(args) => tri2quad::run(&args),
         Command::Goldberg { m, n, output } => generate::goldberg(m, n, &output),
         Command::Primitive { kind, output } => {
             let output = output.ok_or_else(|| anyhow::anyhow!("`quadlink primitive` needs `-o OUT`"))?;
