@@ -19,6 +19,21 @@ pub enum Primitive {
         #[arg(long, default_value = "4,4,4", value_parser = parse_u32_3)]
         segments: [u32; 3],
     },
+    /// A flat grid of quads in the xy plane (an open surface).
+    Grid {
+        /// Extent `X,Y`.
+        #[arg(long, default_value = "4,1", value_parser = parse_f64_2)]
+        size: [f64; 2],
+        /// Quad counts `NX,NY`.
+        #[arg(long, default_value = "16,4", value_parser = parse_u32_2)]
+        segments: [u32; 2],
+    },
+    /// A class-I geodesic sphere of 20·F² triangles (isotropic; no quads).
+    Geosphere {
+        /// Subdivisions per icosahedron edge.
+        #[arg(long, default_value_t = 8)]
+        frequency: u32,
+    },
     /// A cylinder along z: quad rings and triangle-fan caps.
     Cylinder {
         #[arg(long, default_value_t = 0.5)]
@@ -89,8 +104,10 @@ pub fn goldberg(m: u32, n: u32, output: &Path) -> Result<()> {
     write_mesh(output, &mesh)
 }
 
-pub fn primitive(kind: &Primitive, output: &Path) -> Result<()> {
+pub fn primitive(kind: &Primitive, split_seed: Option<u64>, output: &Path) -> Result<()> {
     let mesh = match kind {
+        Primitive::Grid { size, segments } => shapes::grid(&shapes::GridParams { size: *size, segments: *segments })?,
+        &Primitive::Geosphere { frequency } => shapes::geodesic_sphere(frequency)?,
         Primitive::Box { size, segments } => shapes::box_mesh(&shapes::BoxParams { size: *size, segments: *segments })?,
         &Primitive::Cylinder { radius, height, radial, rings } => {
             shapes::cylinder(&shapes::CylinderParams { radius, height, radial, rings })?
@@ -110,6 +127,10 @@ pub fn primitive(kind: &Primitive, output: &Path) -> Result<()> {
             };
             shapes::extrude(&shapes::ExtrudeParams { polygon: parse_points(polygon, "--polygon")?, height: *height, rings: *rings, caps })?
         }
+    };
+    let mesh = match split_seed {
+        Some(seed) => shapes::split_quads(&mesh, seed)?,
+        None => mesh,
     };
     write_mesh(output, &mesh)
 }
@@ -136,4 +157,14 @@ fn parse_f64_3(s: &str) -> Result<[f64; 3], String> {
 fn parse_u32_3(s: &str) -> Result<[u32; 3], String> {
     let v: Vec<u32> = s.split(',').map(|t| t.trim().parse::<u32>().map_err(|e| format!("`{t}`: {e}"))).collect::<Result<_, _>>()?;
     v.try_into().map_err(|_| "expected three comma-separated integers".to_string())
+}
+
+fn parse_f64_2(s: &str) -> Result<[f64; 2], String> {
+    let v: Vec<f64> = s.split(',').map(|t| t.trim().parse::<f64>().map_err(|e| format!("`{t}`: {e}"))).collect::<Result<_, _>>()?;
+    v.try_into().map_err(|_| "expected two comma-separated numbers".to_string())
+}
+
+fn parse_u32_2(s: &str) -> Result<[u32; 2], String> {
+    let v: Vec<u32> = s.split(',').map(|t| t.trim().parse::<u32>().map_err(|e| format!("`{t}`: {e}"))).collect::<Result<_, _>>()?;
+    v.try_into().map_err(|_| "expected two comma-separated integers".to_string())
 }

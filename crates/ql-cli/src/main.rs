@@ -77,6 +77,10 @@ enum Command {
         /// Output mesh (.obj, .ply or .off); required.
         #[arg(short, long, global = true)]
         output: Option<PathBuf>,
+        /// Split every quad along a random diagonal chosen with this seed (a triangulated
+        /// mesh with known quads, for testing `tri2quad`).
+        #[arg(long, global = true)]
+        split_seed: Option<u64>,
     },
 }
 
@@ -98,9 +102,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Detokenize { tokens: input, output } => tokens::detokenize(&input, &output),
         Command::Tri2quad(args) => tri2quad::run(&args),
         Command::Goldberg { m, n, output } => generate::goldberg(m, n, &output),
-        Command::Primitive { kind, output } => {
+        Command::Primitive { kind, output, split_seed } => {
             let output = output.ok_or_else(|| anyhow::anyhow!("`quadlink primitive` needs `-o OUT`"))?;
-            generate::primitive(&kind, &output)
+            generate::primitive(&kind, split_seed, &output)
         }
     }
 }

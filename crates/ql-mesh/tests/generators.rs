@@ -120,3 +120,24 @@ fn generators_are_deterministic() {
     let p = GoldbergParams { m: 4, n: 2 };
     assert_eq!(goldberg(&p).unwrap(), goldberg(&p).unwrap());
 }
+
+#[test]
+fn geodesic_spheres_grids_and_splits() {
+    use ql_mesh::generators::{GridParams, geodesic_sphere, grid, split_quads};
+    for f in [1, 2, 3, 7, 16] {
+        let s = geodesic_sphere(f).unwrap();
+        let st = mesh_stats(&s);
+        let t = (f * f) as usize;
+        assert_eq!((st.vertices, st.faces, st.edges), (10 * t + 2, 20 * t, 30 * t), "frequency {f}");
+        assert_eq!((st.boundary_edges, st.orientation_conflicts), (0, 0));
+        assert_outward(&s, Point3::origin());
+    }
+    let g = grid(&GridParams { size: [4.0, 1.0], segments: [16, 2] }).unwrap();
+    let st = mesh_stats(&g);
+    assert_eq!((st.quads, st.boundary_edges, st.euler_characteristic), (32, 36, 1));
+    let split = split_quads(&g, 7).unwrap();
+    assert_eq!(split.n_faces(), 64);
+    assert_eq!(split, split_quads(&g, 7).unwrap());
+    assert_ne!(split, split_quads(&g, 8).unwrap());
+    assert_eq!(mesh_stats(&split).orientation_conflicts, 0);
+}

@@ -6,25 +6,11 @@ use proptest::prelude::*;
 use ql_mesh::generators::{
     BoxParams, CylinderParams, LatheParams, TorusParams, box_mesh, cylinder, lathe, torus,
 };
-use ql_mesh::{HalfEdgeMesh, PolyMesh, Rng, mesh_stats};
+use ql_mesh::{HalfEdgeMesh, PolyMesh, mesh_stats};
 use ql_tri2quad::{Strategy, Tri2QuadConfig, tri_to_quad};
 
-/// Splits every quad along a random diagonal; other faces are kept.
 fn triangulate_randomly(mesh: &PolyMesh, seed: u64) -> PolyMesh {
-    let mut rng = Rng::seed_from_u64(seed);
-    let mut faces = Vec::new();
-    for f in mesh.faces() {
-        if let [a, b, c, d] = *f {
-            if rng.below(2) == 0 {
-                faces.extend([vec![a, b, c], vec![a, c, d]]);
-            } else {
-                faces.extend([vec![a, b, d], vec![b, c, d]]);
-            }
-        } else {
-            faces.push(f.to_vec());
-        }
-    }
-    PolyMesh::new(mesh.positions().to_vec(), faces).unwrap()
+    ql_mesh::generators::split_quads(mesh, seed).unwrap()
 }
 
 fn face_sets(mesh: &PolyMesh, arity: usize) -> BTreeSet<Vec<u32>> {

@@ -156,3 +156,65 @@ fn dual(tri: &PolyMesh) -> Result<PolyMesh, MeshError> {
         .collect();
     PolyMesh::new(positions, faces)
 }
+
+/// A class-I geodesic sphere: each icosahedron face cut into `frequency²` triangles, the
+/// points projected radially onto the unit sphere. `20·f²` nearly equilateral triangles,
+/// `10·f² + 2` vertices, wound outward; built directly in O(f²) (no hull), so it scales to
+/// millions of triangles.
+///
+/// # Errors
+/// [`MeshError::InvalidParameter`] for `frequency` 0 or above 2000.
+///
+/// ```
+/// use ql_mesh::generators::geodesic_sphere;
+/// let s = geodesic_sphere(4)?;
+/// assert_eq!((s.n_vertices(), s.n_faces()), (162, 320));
+/// # Ok::<(), ql_mesh::MeshError>(())
+/// ```
+pub fn geodesic_sphere(frequency: u32) -> Result<PolyMesh, MeshError> {
+    if frequency == 0 || frequency > 2000 {
+        return Err(MeshError::invalid("frequency", format!("{frequency} is outside 1..=2000")));
+    }
+    let f = frequency as usize;
+    let (verts, faces) = icosahedron();
+    // Lattice points shared by faces are identified by exact integer keys: a point on the
+    // icosahedron edge (a, b) at step k is keyed by the sorted pair of corner indices and k.
+    let mut index: HashMap<(usize, usize, usize, usize, usize), u32> = HashMap::new();
+    let mut positions = Vec::with_capacity(10 * f * f + 2);
+    let mut tris = Vec::with_capacity(20 * f * f);
+    for face in faces {
+        let [c0, c1, c2] = face;
+        let [v0, v1, v2] = face.map(|i| verts[i].coords);
+        let mut local = vec![u32::MAX; (f + 1) * (f + 2) / 2];
+        let slot = |i: usize, j: usize| i * (2 * f + 3 - i) / 2 + j;
+        for i in 0..=f {
+            for j in 0..=f - i {
+                // Barycentric (f − i − j, i, j) / f over (c0, c1, c2).
+                let k = f - i - j;
+                let mut bary = vec![(c0, k), (c1, i), (c2, j)];
+                bary.retain(|&(_, w)| w > 0);
+                bary.sort_unstable();
+                let key = match bary.as_slice() {
+                    [(a, _)] => (*a, *a, *a, 0, 0),
+                    [(a, wa), (b, _)] => (*a, *b, usize::MAX, *wa, 0),
+                    _ => (c0, c1, c2, i, j),
+                };
+                let id = *index.entry(key).or_insert_with(|| {
+                    let p = (v0 * k as f64 + v1 * i as f64 + v2 * j as f64) / f as f64;
+                    positions.push(Point3::from(p.normalize()));
+                    (positions.len() - 1) as u32
+                });
+                local[slot(i, j)] = id;
+            }
+        }
+        for i in 0..f {
+            for j in 0..f - i {
+                tris.push([local[slot(i, j)], local[slot(i + 1, j)], local[slot(i, j + 1)]]);
+                if i + j + 1 < f {
+                    tris.push([local[slot(i + 1, j)], local[slot(i + 1, j + 1)], local[slot(i, j + 1)]]);
+                }
+            }
+        }
+    }
+    PolyMesh::from_triangles(positions, &tris)
+}

@@ -363,3 +363,67 @@ fn check_length(name: &'static str, x: f64) -> Result<(), MeshError> {
 fn check_count(name: &'static str, n: u32, min: u32) -> Result<(), MeshError> {
     if n >= min { Ok(()) } else { Err(MeshError::invalid(name, format!("{n} is below the minimum {min}"))) }
 }
+
+/// A flat rectangular grid of quads in the xy plane, centred at the origin (an open surface).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GridParams {
+    /// Extent along x and y (each > 0).
+    pub size: [f64; 2],
+    /// Quads along x and y (each ≥ 1).
+    pub segments: [u32; 2],
+}
+
+/// A grid of `nx · ny` quads facing +z.
+///
+/// # Errors
+/// Non-positive sizes or zero segments.
+pub fn grid(p: &GridParams) -> Result<PolyMesh, MeshError> {
+    check_length("size", p.size[0])?;
+    check_length("size", p.size[1])?;
+    check_count("segments", p.segments[0], 1)?;
+    check_count("segments", p.segments[1], 1)?;
+    let [nx, ny] = p.segments;
+    let mut positions = Vec::with_capacity(((nx + 1) * (ny + 1)) as usize);
+    for j in 0..=ny {
+        for i in 0..=nx {
+            let x = p.size[0] * (f64::from(i) / f64::from(nx) - 0.5);
+            let y = p.size[1] * (f64::from(j) / f64::from(ny) - 0.5);
+            positions.push(Point3::new(x, y, 0.0));
+        }
+    }
+    let id = |i: u32, j: u32| j * (nx + 1) + i;
+    let mut faces = Vec::with_capacity((nx * ny) as usize);
+    for j in 0..ny {
+        for i in 0..nx {
+            faces.push(vec![id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1)]);
+        }
+    }
+    PolyMesh::new(positions, faces)
+}
+
+/// Splits every quad along one of its two diagonals, chosen by a seeded [`Rng`](crate::Rng);
+/// other faces are kept. This makes triangulated quad meshes with known ground truth, the
+/// input the Tri-to-Quad operator must invert.
+///
+/// # Errors
+/// Only if the result exceeds 32-bit indexing.
+pub fn split_quads(mesh: &PolyMesh, seed: u64) -> Result<PolyMesh, MeshError> {
+    let mut rng = crate::Rng::seed_from_u64(seed);
+    let mut faces = Vec::with_capacity(mesh.n_faces() * 2);
+    for f in mesh.faces() {
+        if let [a, b, c, d] = *f {
+            if rng.below(2) == 0 {
+                faces.extend([vec![a, b, c], vec![a, c, d]]);
+            } else {
+                faces.extend([vec![a, b, d], vec![b, c, d]]);
+            }
+        } else {
+            faces.push(f.to_vec());
+        }
+    }
+    let out = PolyMesh::new(mesh.positions().to_vec(), faces)?;
+    match mesh.normals() {
+        Some(n) => out.with_normals(n.to_vec()),
+        None => Ok(out),
+    }
+}
