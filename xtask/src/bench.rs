@@ -72,7 +72,7 @@ pub fn info(args: &[&str]) -> Result<()> {
 }
 
 /// A one-line description of this machine.
-fn machine() -> String {
+pub(crate) fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))

@@ -5,9 +5,13 @@
 //!   writes the table into `docs/BENCHMARKS.md`.
 //! - `cargo xtask bench token`: anchor sequence lengths per face against MeshGPT's and
 //!   QuadGPT's face serialisations, on the generator meshes and every Goldberg class T ≤ 100.
+//! - `cargo xtask bench tri2quad [--sizes 20k,200k,2m]`: the Tri-to-Quad operator on a
+//!   geodesic sphere and a triangulated 4:1 quad grid: phase times, quad ratio, OEP, recovery.
+//! - `cargo xtask bench matching`: the exact matching on every shared graph with a known optimum.
 
 mod bench;
 mod token;
+mod tri2quad;
 
 use anyhow::{Result, bail};
 
@@ -16,6 +20,8 @@ fn main() -> Result<()> {
     match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
         ["bench", "info", rest @ ..] => bench::info(rest),
         ["bench", "token", rest @ ..] => token::run(rest),
-        _ => bail!("usage: cargo xtask bench info [--runs N] | cargo xtask bench token"),
+        ["bench", "tri2quad", rest @ ..] => tri2quad::run(rest),
+        ["bench", "matching", rest @ ..] => tri2quad::matching(rest),
+        _ => bail!("usage: cargo xtask bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching"),
     }
 }

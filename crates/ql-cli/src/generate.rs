@@ -35,29 +35,9 @@ pub enum Primitive {
         frequency: u32,
     },
     /// A cylinder along z: quad rings and triangle-fan caps.
-    Cylinder {
-        #[arg(long, default_value_t = 0.5)]
-        radius: f64,
-        #[arg(long, default_value_t = 1.0)]
-        height: f64,
-        /// Vertices per ring.
-        #[arg(long, default_value_t = 16)]
-        radial: u32,
-        /// Quad rows along the height.
-        #[arg(long, default_value_t = 4)]
-        rings: u32,
-    },
+    Cylinder(Revolved),
     /// A cone along z: quad rows, a triangle fan at the tip and a fan base.
-    Cone {
-        #[arg(long, default_value_t = 0.5)]
-        radius: f64,
-        #[arg(long, default_value_t = 1.0)]
-        height: f64,
-        #[arg(long, default_value_t = 16)]
-        radial: u32,
-        #[arg(long, default_value_t = 4)]
-        rings: u32,
-    },
+    Cone(Revolved),
     /// A torus around z.
     Torus {
         #[arg(long, default_value_t = 1.0)]
@@ -92,6 +72,21 @@ pub enum Primitive {
     },
 }
 
+/// The parameters cylinders and cones share.
+#[derive(Clone, Copy, Debug, clap::Args)]
+pub struct Revolved {
+    #[arg(long, default_value_t = 0.5)]
+    radius: f64,
+    #[arg(long, default_value_t = 1.0)]
+    height: f64,
+    /// Vertices per ring.
+    #[arg(long, default_value_t = 16)]
+    radial: u32,
+    /// Rows along the height.
+    #[arg(long, default_value_t = 4)]
+    rings: u32,
+}
+
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum Caps {
     Ngon,
@@ -109,10 +104,10 @@ pub fn primitive(kind: &Primitive, split_seed: Option<u64>, output: &Path) -> Re
         Primitive::Grid { size, segments } => shapes::grid(&shapes::GridParams { size: *size, segments: *segments })?,
         &Primitive::Geosphere { frequency } => shapes::geodesic_sphere(frequency)?,
         Primitive::Box { size, segments } => shapes::box_mesh(&shapes::BoxParams { size: *size, segments: *segments })?,
-        &Primitive::Cylinder { radius, height, radial, rings } => {
+        &Primitive::Cylinder(Revolved { radius, height, radial, rings }) => {
             shapes::cylinder(&shapes::CylinderParams { radius, height, radial, rings })?
         }
-        &Primitive::Cone { radius, height, radial, rings } => shapes::cone(&shapes::ConeParams { radius, height, radial, rings })?,
+        &Primitive::Cone(Revolved { radius, height, radial, rings }) => shapes::cone(&shapes::ConeParams { radius, height, radial, rings })?,
         &Primitive::Torus { major_radius, minor_radius, major_segments, minor_segments } => {
             shapes::torus(&shapes::TorusParams { major_radius, minor_radius, major_segments, minor_segments })?
         }

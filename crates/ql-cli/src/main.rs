@@ -70,6 +70,15 @@ enum Command {
     /// Merge triangle pairs into quads by an exact maximum-weight matching (the Tri-to-Quad
     /// operator); also converts a directory or manifest of meshes in parallel.
     Tri2quad(tri2quad::Args),
+    /// Solve a maximum-weight matching graph file (`p edge N M`, `e U V W` lines) exactly and
+    /// print its weight, certificate verdict and time as JSON.
+    Matching {
+        /// The graph file.
+        graph: PathBuf,
+        /// Greedy instead of exact.
+        #[arg(long)]
+        greedy: bool,
+    },
     /// Write a quad-dominant primitive.
     Primitive {
         #[command(subcommand)]
@@ -101,6 +110,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Tokenize { mesh, mode, shared_vocab, json } => tokens::tokenize(&mesh, mode, shared_vocab, json),
         Command::Detokenize { tokens: input, output } => tokens::detokenize(&input, &output),
         Command::Tri2quad(args) => tri2quad::run(&args),
+        Command::Matching { graph, greedy } => tri2quad::matching(&graph, greedy),
         Command::Goldberg { m, n, output } => generate::goldberg(m, n, &output),
         Command::Primitive { kind, output, split_seed } => {
             let output = output.ok_or_else(|| anyhow::anyhow!("`quadlink primitive` needs `-o OUT`"))?;

@@ -41,6 +41,10 @@ pub struct Args {
     /// Write the report as JSON here (for a batch: one entry per mesh).
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Write the matching graph (one vertex per face, integer weights) in the `p edge` format,
+    /// for reference solvers (single-file input only).
+    #[arg(long)]
+    dump_graph: Option<PathBuf>,
     /// Process only every n-th input, starting at i (`i/n`, 0 ≤ i < n), to spread a batch over
     /// machines.
     #[arg(long, value_parser = parse_shard)]
@@ -67,8 +71,9 @@ fn config(a: &Args) -> Tri2QuadConfig {
 }
 
 /// The JSON report of one mesh.
-fn report_json(r: &Report, n_faces: usize, quads: usize, triangles: usize) -> Value {
+fn report_json(r: &Report, n_faces: usize, quads: usize, triangles: usize, oep: Option<f64>) -> Value {
     json!({
+        "oep": oep,
         "faces": n_faces,
         "quads": quads,
         "triangles": triangles,
@@ -99,10 +104,21 @@ fn report_json(r: &Report, n_faces: usize, quads: usize, triangles: usize) -> Va
 }
 
 /// Converts one file and returns its JSON report.
-fn convert(input: &Path, output: &Path, config: &Tri2QuadConfig, quiet: bool) -> Result<Value> {
+fn convert(input: &Path, output: &Path, config: &Tri2QuadConfig, quiet: bool, dump_graph: Option<&Path>) -> Result<Value> {
     refuse_overwrite(output, &[input])?;
     let mesh = read_mesh(input)?;
     let out = tri_to_quad(&mesh, config).with_context(|| format!("converting {}", input.display()))?;
+    if let Some(path) = dump_graph {
+        refuse_overwrite(path, &[input])?;
+        ql_mesh::io::write_atomic(path, |w| {
+            use std::io::Write;
+            writeln!(w, "p edge {} {}", out.graph.n_vertices(), out.graph.edges().len())?;
+            for &(u, v, weight) in out.graph.edges() {
+                writeln!(w, "e {} {} {weight}", u + 1, v + 1)?;
+            }
+            Ok(())
+        })?;
+    }
     let count = |k: usize| out.mesh.faces().filter(|f| f.len() == k).count();
     let (quads, triangles) = (count(4), count(3));
     if quiet {
@@ -110,7 +126,7 @@ fn convert(input: &Path, output: &Path, config: &Tri2QuadConfig, quiet: bool) ->
     } else {
         write_mesh(output, &out.mesh)?;
     }
-    Ok(report_json(&out.report, out.mesh.n_faces(), quads, triangles))
+    Ok(report_json(&out.report, out.mesh.n_faces(), quads, triangles, ql_mesh::opposite_edge_parallelism(&out.mesh)))
 }
 
 pub fn run(a: &Args) -> Result<()> {
@@ -119,13 +135,14 @@ pub fn run(a: &Args) -> Result<()> {
     let is_manifest = meta.is_file() && ql_mesh::MeshFormat::from_path(&a.input).is_err();
     if meta.is_file() && !is_manifest {
         ensure!(a.shard.is_none(), "--shard applies to a directory or manifest input");
-        let report = convert(&a.input, &a.output, &config, false)?;
+        let report = convert(&a.input, &a.output, &config, false, a.dump_graph.as_deref())?;
         print_summary(&report);
         if let Some(path) = &a.json {
             write_json(path, &report, &[&a.input])?;
         }
         return Ok(());
     }
+    ensure!(a.dump_graph.is_none(), "--dump-graph applies to a single mesh");
     let (root, mut files) = if is_manifest { read_manifest(&a.input)? } else { (a.input.clone(), list_meshes(&a.input)?) };
     files.sort();
     if let Some((i, n)) = a.shard {
@@ -146,7 +163,7 @@ pub fn run(a: &Args) -> Result<()> {
                 .parent()
                 .map_or(Ok(()), std::fs::create_dir_all)
                 .map_err(anyhow::Error::from)
-                .and_then(|()| convert(&input, &output, &config, true));
+                .and_then(|()| convert(&input, &output, &config, true, None));
             bar.inc(1);
             (rel.clone(), result)
         })
@@ -223,4 +240,22 @@ fn read_manifest(path: &Path) -> Result<(PathBuf, Vec<PathBuf>)> {
         files.push(p);
     }
     Ok((root, files))
+}
+
+/// `quadlink matching GRAPH`: the exact maximum-weight matching of a graph file
+/// (`p edge N M`, then `e U V W` lines, 1-based), with its certificate.
+pub fn matching(path: &Path, greedy: bool) -> Result<()> {
+    use ql_tri2quad::matching::{Graph, greedy_matching, max_weight_matching, verify_optimal};
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let graph = Graph::parse_edge_format(&text).with_context(|| format!("parsing {}", path.display()))?;
+    let start = std::time::Instant::now();
+    let (weight, optimal) = if greedy {
+        (greedy_matching(&graph).weight, None)
+    } else {
+        let (m, duals) = max_weight_matching(&graph);
+        (m.weight, Some(verify_optimal(&graph, &m, &duals).is_ok()))
+    };
+    let seconds = start.elapsed().as_secs_f64();
+    println!("{}", json!({ "vertices": graph.n_vertices(), "edges": graph.edges().len(), "weight": weight, "optimal": optimal, "seconds": seconds }));
+    Ok(())
 }

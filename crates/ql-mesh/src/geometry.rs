@@ -124,6 +124,33 @@ pub fn face_normal(mesh: &PolyMesh, f: FaceId) -> Option<Vector3<f64>> {
     unit_normal(&mesh.face_positions(f.idx()))
 }
 
+/// Opposite-edge parallelism of the quads of a mesh: per quad, the mean of `|cos(e0, e2)|` and
+/// `|cos(e1, e3)|` for its edges `e0..e3` in order, averaged over quads; 1 for parallelograms.
+/// `None` if the mesh has no quad (or only degenerate ones).
+///
+/// ```
+/// use ql_mesh::{opposite_edge_parallelism, generators::{grid, GridParams}};
+/// let g = grid(&GridParams { size: [3.0, 1.0], segments: [6, 2] })?;
+/// assert_eq!(opposite_edge_parallelism(&g), Some(1.0));
+/// # Ok::<(), ql_mesh::MeshError>(())
+/// ```
+pub fn opposite_edge_parallelism(mesh: &PolyMesh) -> Option<f64> {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for face in mesh.faces().filter(|f| f.len() == 4) {
+        let p = [face[0], face[1], face[2], face[3]].map(|v| mesh.position(v));
+        let e: Vec<Vector3<f64>> = (0..4).map(|i| p[(i + 1) % 4] - p[i]).collect();
+        let cos = |a: &Vector3<f64>, b: &Vector3<f64>| {
+            let d = a.norm() * b.norm();
+            (d > 0.0).then(|| (a.dot(b) / d).abs())
+        };
+        if let (Some(c0), Some(c1)) = (cos(&e[0], &e[2]), cos(&e[1], &e[3])) {
+            sum += 0.5 * (c0 + c1);
+            n += 1;
+        }
+    }
+    (n > 0).then(|| sum / n as f64)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

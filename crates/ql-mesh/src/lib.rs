@@ -51,7 +51,8 @@ pub mod verify;
 
 pub use error::{Location, MeshError};
 pub use geometry::{
-    edge_dihedral, face_normal, interior_angles, is_convex, newell_normal, normal_angle, planarity_deviation,
+    edge_dihedral, face_normal, interior_angles, is_convex, newell_normal, normal_angle, opposite_edge_parallelism,
+    planarity_deviation,
     polygon_area, unit_normal, vertex_centroid,
 };
 pub use halfedge::{FaceId, HalfEdgeId, HalfEdgeMesh, VertexId};

@@ -113,6 +113,9 @@ pub struct Tri2Quad {
     pub mesh: PolyMesh,
     /// What happened.
     pub report: Report,
+    /// The matching graph that was solved: one vertex per input face, one edge per valid
+    /// candidate, integer weights on the [`WEIGHT_SCALE`] grid (for reference solvers).
+    pub graph: Graph,
 }
 
 struct Candidate {
@@ -270,8 +273,8 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
     }
     let mut faces: Vec<Vec<u32>> = Vec::with_capacity(mesh.n_faces());
     let (mut merged, mut flipped, mut objective, mut objective_int) = (0, 0, 0.0, 0);
-    for f in 0..mesh.n_faces() {
-        match (chosen[f], matching.mate[f]) {
+    for (f, &pick) in chosen.iter().enumerate() {
+        match (pick, matching.mate[f]) {
             (Some(k), _) => {
                 let c = &candidates[k];
                 let mut quad = c.quad.to_vec();
@@ -316,5 +319,5 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
             total: t_start.elapsed().as_secs_f64(),
         },
     };
-    Ok(Tri2Quad { mesh: out, report })
+    Ok(Tri2Quad { mesh: out, report, graph })
 }

@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 
 use proptest::prelude::*;
-use ql_tri2quad::matching::{Graph, brute_force_matching, greedy_matching, max_weight_matching, verify_optimal};
+use ql_tri2quad::matching::{
+    Graph, brute_force_matching, greedy_matching, max_weight_matching, max_weight_matching_reference, verify_optimal,
+};
 
 fn graphs_dir() -> PathBuf {
     // The shared data sits beside the checkout (`../shared`), in CI as in development.
@@ -25,9 +27,7 @@ fn every_test_graph_reaches_its_known_optimum() {
         let graph = Graph::parse_edge_format(&std::fs::read_to_string(&path).unwrap()).unwrap();
         let out = std::fs::read_to_string(path.with_extension("out")).unwrap();
         let optimum: i64 = out.lines().find_map(|l| l.strip_prefix("s ")).unwrap().trim().parse().unwrap();
-        let start = std::time::Instant::now();
         let (m, duals) = max_weight_matching(&graph);
-        eprintln!("{}: {:.2} s", path.file_name().unwrap().to_string_lossy(), start.elapsed().as_secs_f64());
         assert_eq!(m.weight, optimum, "{}", path.display());
         verify_optimal(&graph, &m, &duals).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let greedy = greedy_matching(&graph);
@@ -51,6 +51,9 @@ proptest! {
         let brute = brute_force_matching(&graph).unwrap();
         prop_assert_eq!(m.weight, brute.weight);
         verify_optimal(&graph, &m, &duals).unwrap();
+        let (r, reference_duals) = max_weight_matching_reference(&graph);
+        prop_assert_eq!(r.weight, brute.weight);
+        verify_optimal(&graph, &r, &reference_duals).unwrap();
         prop_assert!(greedy_matching(&graph).weight <= m.weight);
     }
 
@@ -58,6 +61,7 @@ proptest! {
     fn blossom_equals_rustworkx(graph in random_graph(80, 1000)) {
         let (m, duals) = max_weight_matching(&graph);
         verify_optimal(&graph, &m, &duals).unwrap();
+        prop_assert_eq!(m.weight, max_weight_matching_reference(&graph).0.weight);
         let mut g = rustworkx_core::petgraph::graph::UnGraph::<(), i128>::new_undirected();
         let nodes: Vec<_> = (0..graph.n_vertices()).map(|_| g.add_node(())).collect();
         for &(u, v, w) in graph.edges() {

@@ -10,9 +10,32 @@
 
 const NONE: i64 = -1;
 
+/// An edge `(u, v, weight)`.
+pub(super) type Edge = (u32, u32, i64);
+
+/// A solved component: each vertex's partner, the vertex duals, and the blossoms with positive
+/// dual as (vertices, dual).
+#[derive(Debug)]
+pub(super) struct Solution {
+    pub mate: Vec<Option<u32>>,
+    pub dual: Vec<i64>,
+    pub blossoms: Vec<(Vec<u32>, i64)>,
+}
+
+/// How the search proceeds after an augmentation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Mode {
+    /// The textbook stage structure: every augmentation ends the stage and all labels are
+    /// rebuilt from scratch. O(n·(n + m)) at least; kept as the reference.
+    Restart,
+    /// Only the two trees the augmenting path went through are dissolved; every other tree
+    /// keeps its labels and the search goes on with the same duals.
+    Dissolve,
+}
+
 struct Solver<'a> {
     n: usize,
-    edges: &'a [(u32, u32, i64)],
+    edges: &'a [Edge],
     endpoint: Vec<u32>,
     /// For each vertex, the remote endpoints of its edges.
     neighbend: Vec<Vec<u32>>,
@@ -35,18 +58,23 @@ struct Solver<'a> {
     /// Scratch for `add_blossom`: best edge to each neighbouring S-blossom, and which were set.
     bestedgeto: Vec<i64>,
     touched: Vec<u32>,
+    mode: Mode,
+    /// The root vertex of the tree of each labelled top-level blossom.
+    tree_root: Vec<u32>,
+    /// Top-level blossoms labelled in each tree (by root vertex); may hold stale entries.
+    tree_members: Vec<Vec<u32>>,
 }
 
 /// Runs [`solve`] on a thread with a large stack: blossom recursion (augment, expand) can nest
 /// as deep as the blossom hierarchy, which long chains make deep.
-pub(super) fn solve_on_big_stack(n: usize, edges: &[(u32, u32, i64)]) -> (Vec<Option<u32>>, Vec<i64>, Vec<(Vec<u32>, i64)>) {
+pub(super) fn solve_on_big_stack(n: usize, edges: &[Edge], mode: Mode) -> Solution {
     if n < 4096 {
-        return solve(n, edges);
+        return solve(n, edges, mode);
     }
     std::thread::scope(|s| {
         std::thread::Builder::new()
             .stack_size(1 << 30)
-            .spawn_scoped(s, || solve(n, edges))
+            .spawn_scoped(s, || solve(n, edges, mode))
             .expect("spawning the matching thread")
             .join()
             .expect("the matching thread panicked")
@@ -55,11 +83,11 @@ pub(super) fn solve_on_big_stack(n: usize, edges: &[(u32, u32, i64)]) -> (Vec<Op
 
 /// Maximum-weight matching of one graph (edges of positive weight). Returns each vertex's
 /// partner, the vertex duals and the blossoms with positive dual (leaves, dual).
-pub(super) fn solve(n: usize, edges: &[(u32, u32, i64)]) -> (Vec<Option<u32>>, Vec<i64>, Vec<(Vec<u32>, i64)>) {
+pub(super) fn solve(n: usize, edges: &[Edge], mode: Mode) -> Solution {
     if n == 0 {
-        return (Vec::new(), Vec::new(), Vec::new());
+        return Solution { mate: Vec::new(), dual: Vec::new(), blossoms: Vec::new() };
     }
-    let mut s = Solver::new(n, edges);
+    let mut s = Solver::new(n, edges, mode);
     s.run();
     let mate = s.mate.iter().map(|&p| (p != NONE).then(|| s.endpoint[p as usize])).collect();
     let mut blossoms = Vec::new();
@@ -70,11 +98,11 @@ pub(super) fn solve(n: usize, edges: &[(u32, u32, i64)]) -> (Vec<Option<u32>>, V
             blossoms.push((leaves, s.dual[b]));
         }
     }
-    (mate, s.dual[..n].to_vec(), blossoms)
+    Solution { mate, dual: s.dual[..n].to_vec(), blossoms }
 }
 
 impl<'a> Solver<'a> {
-    fn new(n: usize, edges: &'a [(u32, u32, i64)]) -> Self {
+    fn new(n: usize, edges: &'a [Edge], mode: Mode) -> Self {
         let m = edges.len();
         let mut endpoint = Vec::with_capacity(2 * m);
         let mut neighbend = vec![Vec::new(); n];
@@ -110,6 +138,9 @@ impl<'a> Solver<'a> {
             queue: Vec::new(),
             bestedgeto: vec![NONE; 2 * n],
             touched: Vec::new(),
+            mode,
+            tree_root: vec![u32::MAX; 2 * n],
+            tree_members: vec![Vec::new(); n],
         }
     }
 
@@ -147,6 +178,8 @@ impl<'a> Solver<'a> {
         self.labelend[b] = p;
         self.bestedge[w as usize] = NONE;
         self.bestedge[b] = NONE;
+        let root = if p == NONE { w } else { self.tree_root[self.inblossom[self.endpoint[p as usize] as usize] as usize] };
+        self.join_tree(b, root);
         if t == 1 {
             let mut leaves = Vec::new();
             self.leaves(b as u32, &mut leaves);
@@ -156,6 +189,13 @@ impl<'a> Solver<'a> {
             let mp = self.mate[base];
             debug_assert!(mp >= 0, "a T-blossom's base is matched");
             self.assign_label(self.endpoint[mp as usize], 1, mp ^ 1);
+        }
+    }
+
+    fn join_tree(&mut self, b: usize, root: u32) {
+        self.tree_root[b] = root;
+        if self.mode == Mode::Dissolve {
+            self.tree_members[root as usize].push(b as u32);
         }
     }
 
@@ -228,6 +268,8 @@ impl<'a> Solver<'a> {
         self.label[b] = 1;
         self.labelend[b] = self.labelend[bb as usize];
         self.dual[b] = 0;
+        let root = self.tree_root[bb as usize];
+        self.join_tree(b, root);
         let leaves = {
             let mut out = Vec::new();
             for &c in &path {
@@ -254,12 +296,10 @@ impl<'a> Solver<'a> {
             };
             for list in lists {
                 for k in list {
-                    let (mut i, mut j, _) = self.edges[k as usize];
-                    if self.inblossom[j as usize] as usize == b {
-                        std::mem::swap(&mut i, &mut j);
-                    }
-                    let bj = self.inblossom[j as usize] as usize;
-                    let _ = i;
+                    // The end of edge k outside the new blossom (if either is).
+                    let (i, j, _) = self.edges[k as usize];
+                    let outside = if self.inblossom[j as usize] as usize == b { i } else { j };
+                    let bj = self.inblossom[outside as usize] as usize;
                     if bj != b && self.label[bj] == 1 {
                         let cur = self.bestedgeto[bj];
                         if cur == NONE {
@@ -272,6 +312,11 @@ impl<'a> Solver<'a> {
                 }
             }
             self.bestedge[child as usize] = NONE;
+            // A child's own label is meaningless inside the blossom, and must read as 0 should
+            // the blossom be expanded as a T-blossom later (in Restart mode the stage reset
+            // guarantees that; in Dissolve mode a blossom can be relabelled within one stage).
+            self.label[child as usize] = 0;
+            self.labelend[child as usize] = NONE;
         }
         let mut best_list = Vec::with_capacity(self.touched.len());
         let touched = std::mem::take(&mut self.touched);
@@ -347,6 +392,8 @@ impl<'a> Solver<'a> {
             self.labelend[v] = p;
             self.labelend[bv] = p;
             self.bestedge[bv] = NONE;
+            let root = self.tree_root[b];
+            self.join_tree(bv, root);
             j += jstep;
             while at(j) != entrychild {
                 let bv = at(j);
@@ -448,6 +495,117 @@ impl<'a> Solver<'a> {
         }
     }
 
+    /// Whether edge `k` joins two different top-level S-blossoms.
+    fn is_s_to_s(&self, k: usize) -> bool {
+        let (i, j, _) = self.edges[k];
+        let (bi, bj) = (self.inblossom[i as usize] as usize, self.inblossom[j as usize] as usize);
+        bi != bj && self.label[bi] == 1 && self.label[bj] == 1
+    }
+
+    /// Re-derives a free vertex's least-slack edge to an S-vertex if the stored one went stale
+    /// (its S end was dissolved).
+    fn refresh_free_bestedge(&mut self, v: usize) {
+        let k = self.bestedge[v] as usize;
+        let (i, j, _) = self.edges[k];
+        let other = if i as usize == v { j } else { i };
+        if self.label[self.inblossom[other as usize] as usize] == 1 {
+            return;
+        }
+        self.bestedge[v] = NONE;
+        for idx in 0..self.neighbend[v].len() {
+            let p = self.neighbend[v][idx];
+            let w = self.endpoint[p as usize] as usize;
+            if self.label[self.inblossom[w] as usize] == 1 {
+                let k = (p / 2) as usize;
+                if self.bestedge[v] == NONE || self.slack(k) < self.slack(self.bestedge[v] as usize) {
+                    self.bestedge[v] = k as i64;
+                }
+            }
+        }
+    }
+
+    /// Re-derives an S-blossom's least-slack edge to another S-blossom if the stored one went
+    /// stale, from all edges of its vertices.
+    fn refresh_s_bestedge(&mut self, b: usize) {
+        if self.is_s_to_s(self.bestedge[b] as usize) {
+            return;
+        }
+        self.bestedge[b] = NONE;
+        if b >= self.n {
+            self.blossombestedges[b] = None;
+        }
+        for leaf in self.leaves_vec(b as u32) {
+            for idx in 0..self.neighbend[leaf as usize].len() {
+                let k = (self.neighbend[leaf as usize][idx] / 2) as usize;
+                if self.is_s_to_s(k) && (self.bestedge[b] == NONE || self.slack(k) < self.slack(self.bestedge[b] as usize)) {
+                    self.bestedge[b] = k as i64;
+                }
+            }
+        }
+    }
+
+    /// Clears the label, tree and best-edge state of a top-level blossom (or vertex).
+    fn unlabel(&mut self, b: usize) {
+        self.label[b] = 0;
+        self.labelend[b] = NONE;
+        self.bestedge[b] = NONE;
+        self.tree_root[b] = u32::MAX;
+        if b >= self.n {
+            self.blossombestedges[b] = None;
+        }
+    }
+
+    /// After an augmentation between the trees rooted at `roots`: unlabels them (their vertices
+    /// are all matched now), expands their S-blossoms whose dual is zero, forgets the tightness
+    /// cache around them, and rescans the S-vertices next to them.
+    fn dissolve(&mut self, roots: [u32; 2]) {
+        let mut region: Vec<u32> = Vec::new();
+        for root in roots {
+            let members = std::mem::take(&mut self.tree_members[root as usize]);
+            for b in members {
+                let bu = b as usize;
+                let top = self.blossomparent[bu] == NONE && (bu < self.n || self.blossombase[bu] >= 0);
+                if !top || self.label[bu] == 0 || self.tree_root[bu] != root {
+                    continue;
+                }
+                let was_s = self.label[bu] == 1;
+                let leaves = self.leaves_vec(b);
+                for &v in &leaves {
+                    self.label[v as usize] = 0;
+                    self.labelend[v as usize] = NONE;
+                    self.bestedge[v as usize] = NONE;
+                }
+                self.unlabel(bu);
+                if bu >= self.n && was_s && self.dual[bu] == 0 {
+                    self.expand_blossom(bu, true);
+                }
+                region.extend(leaves);
+            }
+        }
+        // Expansion made child blossoms top-level; their labels are from before they merged.
+        for &v in &region {
+            self.unlabel(self.inblossom[v as usize] as usize);
+        }
+        for &v in &region {
+            for idx in 0..self.neighbend[v as usize].len() {
+                let p = self.neighbend[v as usize][idx];
+                self.allowedge[(p / 2) as usize] = false;
+                let w = self.endpoint[p as usize] as usize;
+                let bw = self.inblossom[w] as usize;
+                // A vertex label inside a surviving T-blossom that was justified by an edge from
+                // the dissolved region is void now.
+                let le = self.labelend[w];
+                if self.label[w] == 2 && le != NONE && self.endpoint[le as usize] == v && self.labelend[bw] != le {
+                    self.label[w] = 0;
+                    self.labelend[w] = NONE;
+                }
+                if self.label[bw] == 1 {
+                    self.queue.push(w as u32);
+                }
+            }
+        }
+    }
+
     fn run(&mut self) {
         let n = self.n;
         loop {
@@ -467,7 +625,10 @@ impl<'a> Solver<'a> {
             let mut augmented = false;
             loop {
                 while let Some(v) = self.queue.pop() {
-                    debug_assert_eq!(self.label[self.inblossom[v as usize] as usize], 1);
+                    // After a dissolution the queue may hold vertices that are no longer S.
+                    if self.label[self.inblossom[v as usize] as usize] != 1 {
+                        continue;
+                    }
                     for idx in 0..self.neighbend[v as usize].len() {
                         let p = self.neighbend[v as usize][idx];
                         let k = (p / 2) as usize;
@@ -491,8 +652,13 @@ impl<'a> Solver<'a> {
                                 if base >= 0 {
                                     self.add_blossom(base as u32, k);
                                 } else {
+                                    let roots = [self.tree_root[self.inblossom[v as usize] as usize], self.tree_root[self.inblossom[w as usize] as usize]];
                                     self.augment_matching(k);
                                     augmented = true;
+                                    if self.mode == Mode::Dissolve {
+                                        self.dissolve(roots);
+                                        augmented = false;
+                                    }
                                     break;
                                 }
                             } else if self.label[w as usize] == 0 {
@@ -524,6 +690,9 @@ impl<'a> Solver<'a> {
                 let mut delta_edge = NONE;
                 let mut delta_blossom = NONE;
                 for v in 0..n {
+                    if self.mode == Mode::Dissolve && self.label[self.inblossom[v] as usize] == 0 && self.bestedge[v] != NONE {
+                        self.refresh_free_bestedge(v);
+                    }
                     if self.label[self.inblossom[v] as usize] == 0 && self.bestedge[v] != NONE {
                         let d = self.slack(self.bestedge[v] as usize);
                         if d < delta {
@@ -534,6 +703,9 @@ impl<'a> Solver<'a> {
                     }
                 }
                 for b in 0..2 * n {
+                    if self.mode == Mode::Dissolve && self.blossomparent[b] == NONE && self.label[b] == 1 && self.bestedge[b] != NONE {
+                        self.refresh_s_bestedge(b);
+                    }
                     if self.blossomparent[b] == NONE && self.label[b] == 1 && self.bestedge[b] != NONE {
                         let kslack = self.slack(self.bestedge[b] as usize);
                         debug_assert_eq!(kslack % 2, 0, "S–S slack is even with integer weights");

@@ -2,6 +2,8 @@
 //!
 //! - [`max_weight_matching`]: exact, Edmonds' primal-dual blossom algorithm, each connected
 //!   component solved on its own (in parallel); returns the matching and its dual solution.
+//!   [`max_weight_matching_reference`] is the same algorithm with the textbook restart after
+//!   every augmentation, the reference the tests compare it with.
 //! - [`verify_optimal`]: certifies a matching optimal from its duals by complementary
 //!   slackness, independently of how it was found.
 //! - [`greedy_matching`]: heaviest edge first (the paper's ablation; at least half the optimum).
@@ -136,25 +138,35 @@ pub struct Duals {
 /// # Ok::<(), ql_tri2quad::Tri2QuadError>(())
 /// ```
 pub fn max_weight_matching(graph: &Graph) -> (Matching, Duals) {
+    solve(graph, blossom::Mode::Dissolve)
+}
+
+/// The same matching by the textbook stage structure (every augmentation restarts the search
+/// from scratch): slower, kept as the reference the tests compare [`max_weight_matching`] with.
+pub fn max_weight_matching_reference(graph: &Graph) -> (Matching, Duals) {
+    solve(graph, blossom::Mode::Restart)
+}
+
+fn solve(graph: &Graph, mode: blossom::Mode) -> (Matching, Duals) {
     let n = graph.n_vertices;
     let positive: Vec<(u32, u32, i64)> = graph.edges.iter().copied().filter(|e| e.2 > 0).collect();
     let components = components(n, &positive);
-    let solved: Vec<(Vec<u32>, Vec<Option<u32>>, Vec<i64>, Vec<(Vec<u32>, i64)>)> = components
+    let solved: Vec<(Vec<u32>, blossom::Solution)> = components
         .into_par_iter()
-        .map(|(vertices, edges)| {
-            let (mate, dual, blossoms) = blossom::solve_on_big_stack(vertices.len(), &edges);
-            (vertices, mate, dual, blossoms)
+        .map(|c| {
+            let solution = blossom::solve_on_big_stack(c.vertices.len(), &c.edges, mode);
+            (c.vertices, solution)
         })
         .collect();
     let mut mate = vec![None; n];
     let mut vertex = vec![0; n];
     let mut blossoms = Vec::new();
-    for (vertices, local_mate, local_dual, local_blossoms) in solved {
+    for (vertices, solution) in solved {
         for (i, &v) in vertices.iter().enumerate() {
-            mate[v as usize] = local_mate[i].map(|j| vertices[j as usize]);
-            vertex[v as usize] = local_dual[i];
+            mate[v as usize] = solution.mate[i].map(|j| vertices[j as usize]);
+            vertex[v as usize] = solution.dual[i];
         }
-        for (members, z) in local_blossoms {
+        for (members, z) in solution.blossoms {
             blossoms.push((members.into_iter().map(|i| vertices[i as usize]).collect(), z));
         }
     }
@@ -175,9 +187,14 @@ pub(crate) fn matching_weight(graph: &Graph, mate: &[Option<u32>]) -> i64 {
     best.values().sum()
 }
 
-/// Connected components with at least one edge: their vertices (ascending) and their edges
-/// renumbered to local indices.
-fn components(n: usize, edges: &[(u32, u32, i64)]) -> Vec<(Vec<u32>, Vec<(u32, u32, i64)>)> {
+/// A connected component: its vertices (ascending) and its edges in local indices.
+struct Component {
+    vertices: Vec<u32>,
+    edges: Vec<blossom::Edge>,
+}
+
+/// Connected components with at least one edge.
+fn components(n: usize, edges: &[blossom::Edge]) -> Vec<Component> {
     let mut parent: Vec<u32> = (0..n as u32).collect();
     fn find(p: &mut [u32], mut v: u32) -> u32 {
         while p[v as usize] != v {
@@ -194,7 +211,7 @@ fn components(n: usize, edges: &[(u32, u32, i64)]) -> Vec<(Vec<u32>, Vec<(u32, u
     }
     let mut id = vec![u32::MAX; n];
     let mut local = vec![0u32; n];
-    let mut out: Vec<(Vec<u32>, Vec<(u32, u32, i64)>)> = Vec::new();
+    let mut out: Vec<Component> = Vec::new();
     let mut has_edge = vec![false; n];
     for &(u, v, _) in edges {
         has_edge[u as usize] = true;
@@ -207,15 +224,15 @@ fn components(n: usize, edges: &[(u32, u32, i64)]) -> Vec<(Vec<u32>, Vec<(u32, u
         let r = find(&mut parent, v) as usize;
         if id[r] == u32::MAX {
             id[r] = out.len() as u32;
-            out.push((Vec::new(), Vec::new()));
+            out.push(Component { vertices: Vec::new(), edges: Vec::new() });
         }
         let c = &mut out[id[r] as usize];
-        local[v as usize] = c.0.len() as u32;
-        c.0.push(v);
+        local[v as usize] = c.vertices.len() as u32;
+        c.vertices.push(v);
     }
     for &(u, v, w) in edges {
         let c = id[find(&mut parent, u) as usize] as usize;
-        out[c].1.push((local[u as usize], local[v as usize], w));
+        out[c].edges.push((local[u as usize], local[v as usize], w));
     }
     out
 }

@@ -25,10 +25,10 @@ pub fn verify_optimal(graph: &Graph, matching: &Matching, duals: &Duals) -> Resu
         return fail(format!("sizes differ: {n} vertices, {} mates, {} duals", matching.mate.len(), duals.vertex.len()));
     }
     for (u, &m) in matching.mate.iter().enumerate() {
-        if let Some(v) = m {
-            if v as usize >= n || matching.mate[v as usize] != Some(u as u32) || v as usize == u {
-                return fail(format!("mate of vertex {u} is not symmetric"));
-            }
+        if let Some(v) = m
+            && (v as usize >= n || matching.mate[v as usize] != Some(u as u32) || v as usize == u)
+        {
+            return fail(format!("mate of vertex {u} is not symmetric"));
         }
     }
     if let Some(v) = duals.vertex.iter().position(|&y| y < 0) {
@@ -75,9 +75,9 @@ pub fn verify_optimal(graph: &Graph, matching: &Matching, duals: &Duals) -> Resu
             tight_matched[v] = true;
         }
     }
-    for u in 0..n {
+    for (u, &tight) in tight_matched.iter().enumerate() {
         match matching.mate[u] {
-            Some(_) if !tight_matched[u] => return fail(format!("the matched edge at vertex {u} is not tight")),
+            Some(_) if !tight => return fail(format!("the matched edge at vertex {u} is not tight")),
             None if duals.vertex[u] != 0 => return fail(format!("unmatched vertex {u} has dual {}", duals.vertex[u])),
             _ => {}
         }
