@@ -105,5 +105,66 @@ pub fn run(args: &[&str]) -> Result<()> {
         100.0 * ratio
     ));
     println!("{table}");
-    update_section("token-lengths", &table)
+    update_section("token-lengths", &table)?;
+    throughput()
+}
+
+/// Runs the criterion `token` bench on one core (`taskset -c 0` where available) and tabulates
+/// its throughput lines.
+fn throughput() -> Result<()> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let pinned = std::process::Command::new("taskset").arg("--version").output().is_ok_and(|o| o.status.success());
+    let mut cmd = if pinned {
+        let mut c = std::process::Command::new("taskset");
+        c.args(["-c", "0"]).arg(&cargo);
+        c
+    } else {
+        std::process::Command::new(&cargo)
+    };
+    let out = cmd
+        .args(["bench", "-p", "ql-benches", "--bench", "token"])
+        .current_dir(crate::bench::root())
+        .output()
+        .context("running the criterion token bench")?;
+    anyhow::ensure!(out.status.success(), "cargo bench failed: {}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    // Criterion prints `token/MESH/BENCH` then `time: [lo mid hi]` and `thrpt: [lo mid hi]`.
+    let mut rows = String::from("| mesh | benchmark | median time | median throughput |\n|---|---|---|---|\n");
+    let mut name = String::new();
+    let mut time = String::new();
+    // Criterion follows each result with a "change:" block (against the previous run) whose
+    // lines look alike; only the first time/thrpt pair after a name is the measurement.
+    let mut done = true;
+    for line in text.lines() {
+        let t = line.trim();
+        if let Some(rest) = t.strip_prefix("token/") {
+            name = rest.split_whitespace().next().unwrap_or("").to_string();
+            done = false;
+        }
+        if done || t.starts_with("change:") {
+            done = true;
+            continue;
+        }
+        let middle = |s: &str| -> String {
+            let inner = s.split('[').nth(1).and_then(|s| s.split(']').next()).unwrap_or("");
+            let parts: Vec<&str> = inner.split_whitespace().collect();
+            if parts.len() >= 4 { format!("{} {}", parts[2], parts[3]) } else { "?".into() }
+        };
+        if t.contains("time:") {
+            time = middle(t);
+        }
+        if t.contains("thrpt:") {
+            let (mesh, bench) = name.split_once('/').unwrap_or((&name, ""));
+            rows.push_str(&format!("| {mesh} | {bench} | {time} | {} tokens/s |\n", middle(t).replace("Melem/s", "M").replace("Kelem/s", "k")));
+            done = true;
+        }
+    }
+    rows.push_str(&format!(
+        "\nCommand: `cargo xtask bench token` (runs `{}cargo bench -p ql-benches --bench token`; axis-aware `single_separate`; \
+         encode includes centroids, quantisation and the radix sort; the grammar row fills the full 3,076-entry mask before every token). Machine: {}.\n",
+        if pinned { "taskset -c 0 " } else { "" },
+        crate::bench::machine()
+    ));
+    println!("{rows}");
+    update_section("token-throughput", &rows)
 }
