@@ -29,7 +29,8 @@ pub(crate) enum Mode {
     /// rebuilt from scratch. O(n·(n + m)) at least; kept as the reference.
     Restart,
     /// Only the two trees the augmenting path went through are dissolved; every other tree
-    /// keeps its labels and the search goes on with the same duals.
+    /// keeps its labels and the search goes on with the same duals. The opening, while all
+    /// trees are single free vertices, runs on an event heap (`greedy_opening`).
     Dissolve,
 }
 
@@ -89,6 +90,7 @@ pub(super) fn solve(n: usize, edges: &[Edge], mode: Mode) -> Solution {
     }
     let mut s = Solver::new(n, edges, mode);
     s.run();
+
     let mate = s.mate.iter().map(|&p| (p != NONE).then(|| s.endpoint[p as usize])).collect();
     let mut blossoms = Vec::new();
     for b in n..2 * n {
@@ -606,8 +608,68 @@ impl<'a> Solver<'a> {
         }
     }
 
+    /// Runs the opening of the algorithm in O(m log m) with an event heap instead of one O(n)
+    /// dual update per event. While every labelled blossom is a free singleton S-vertex, all
+    /// free vertices share the dual `W − Δ`, so an S–S edge becomes tight at `Δ = W − w` (a fixed
+    /// key: heaviest first, as in greedy) and is matched at once (both ends keep the dual `w`,
+    /// making it tight); an edge from a free vertex to a matched one becomes tight at
+    /// `Δ = W + y_m − 2w`. The phase stops before the first such S–matched event (a tree
+    /// would grow) or at `Δ = W`. The state it leaves — matched edges tight, every edge covered,
+    /// all free vertices at the same and smallest dual — is exactly what the algorithm would
+    /// have reached by its own dual updates, so the search continues from there.
+    fn greedy_opening(&mut self) {
+        use std::cmp::Reverse;
+        use std::collections::BinaryHeap;
+        let w_max = self.dual[0];
+        // (key, 0 = S–S edge | 1 = S–matched edge, edge index).
+        let mut heap: BinaryHeap<Reverse<(i64, u8, u32)>> =
+            self.edges.iter().enumerate().map(|(k, e)| Reverse((w_max - e.2, 0, k as u32))).collect();
+        let mut now = 0;
+        while let Some(&Reverse((key, kind, k))) = heap.peek() {
+            if key > w_max {
+                break;
+            }
+            let (u, v, w) = self.edges[k as usize];
+            let (fu, fv) = (self.mate[u as usize] == NONE, self.mate[v as usize] == NONE);
+            if kind == 1 {
+                if fu || fv {
+                    break; // A free vertex reaches a matched one: trees would grow from here.
+                }
+                heap.pop();
+                continue;
+            }
+            heap.pop();
+            if !(fu && fv) {
+                continue;
+            }
+            now = key;
+            self.mate[u as usize] = 2 * i64::from(k) + 1;
+            self.mate[v as usize] = 2 * i64::from(k);
+            self.dual[u as usize] = w;
+            self.dual[v as usize] = w;
+            for end in [u, v] {
+                for idx in 0..self.neighbend[end as usize].len() {
+                    let p = self.neighbend[end as usize][idx];
+                    let x = self.endpoint[p as usize];
+                    if self.mate[x as usize] == NONE {
+                        let (_, _, wx) = self.edges[(p / 2) as usize];
+                        heap.push(Reverse((w_max + w - 2 * wx, 1, p / 2)));
+                    }
+                }
+            }
+        }
+        for v in 0..self.n {
+            if self.mate[v] == NONE {
+                self.dual[v] = w_max - now;
+            }
+        }
+    }
+
     fn run(&mut self) {
         let n = self.n;
+        if self.mode == Mode::Dissolve {
+            self.greedy_opening();
+        }
         loop {
             // A new stage: every free vertex is the S-root of its own tree.
             self.label.fill(0);
@@ -685,6 +747,7 @@ impl<'a> Solver<'a> {
                     break;
                 }
                 // No augmenting path with the current duals: find the largest safe dual change.
+
                 let mut delta = self.dual[..n].iter().copied().min().unwrap_or(0);
                 let mut delta_type = 1;
                 let mut delta_edge = NONE;
