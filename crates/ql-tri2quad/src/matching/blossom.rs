@@ -64,6 +64,13 @@ struct Solver<'a> {
     tree_root: Vec<u32>,
     /// Top-level blossoms labelled in each tree (by root vertex); may hold stale entries.
     tree_members: Vec<Vec<u32>>,
+    /// Dissolve mode: labelled top-level blossoms (may hold stale entries), with membership flags.
+    active: Vec<u32>,
+    in_active: Vec<bool>,
+    /// Dissolve mode: unlabelled vertices whose best edge was set (may hold stale entries).
+    free_best: Vec<u32>,
+    in_free_best: Vec<bool>,
+    scratch: Vec<u32>,
 }
 
 /// Runs [`solve`] on a thread with a large stack: blossom recursion (augment, expand) can nest
@@ -143,6 +150,11 @@ impl<'a> Solver<'a> {
             mode,
             tree_root: vec![u32::MAX; 2 * n],
             tree_members: vec![Vec::new(); n],
+            active: Vec::new(),
+            in_active: vec![false; 2 * n],
+            free_best: Vec::new(),
+            in_free_best: vec![false; n],
+            scratch: Vec::new(),
         }
     }
 
@@ -153,6 +165,10 @@ impl<'a> Solver<'a> {
 
     /// The vertices inside blossom (or vertex) `b`, appended to `out`.
     fn leaves(&self, b: u32, out: &mut Vec<u32>) {
+        if (b as usize) < self.n {
+            out.push(b);
+            return;
+        }
         let mut stack = vec![b];
         while let Some(t) = stack.pop() {
             if (t as usize) < self.n {
@@ -198,6 +214,10 @@ impl<'a> Solver<'a> {
         self.tree_root[b] = root;
         if self.mode == Mode::Dissolve {
             self.tree_members[root as usize].push(b as u32);
+            if !self.in_active[b] {
+                self.in_active[b] = true;
+                self.active.push(b as u32);
+            }
         }
     }
 
@@ -665,6 +685,158 @@ impl<'a> Solver<'a> {
         }
     }
 
+    /// One dual adjustment, scanning every vertex and blossom (the reference): returns the
+    /// kind of δ chosen (1 free duals reach zero, 2 S–free edge, 3 S–S edge, 4 T-blossom) with
+    /// its edge or blossom, after applying it.
+    fn dual_step_full(&mut self) -> (u8, i64, i64) {
+        let n = self.n;
+        let mut delta = self.dual[..n].iter().copied().min().unwrap_or(0);
+        let mut delta_type = 1;
+        let mut delta_edge = NONE;
+        let mut delta_blossom = NONE;
+        for v in 0..n {
+            if self.label[self.inblossom[v] as usize] == 0 && self.bestedge[v] != NONE {
+                let d = self.slack(self.bestedge[v] as usize);
+                if d < delta {
+                    delta = d;
+                    delta_type = 2;
+                    delta_edge = self.bestedge[v];
+                }
+            }
+        }
+        for b in 0..2 * n {
+            if self.blossomparent[b] == NONE && self.label[b] == 1 && self.bestedge[b] != NONE {
+                let kslack = self.slack(self.bestedge[b] as usize);
+                debug_assert_eq!(kslack % 2, 0, "S–S slack is even with integer weights");
+                let d = kslack / 2;
+                if d < delta {
+                    delta = d;
+                    delta_type = 3;
+                    delta_edge = self.bestedge[b];
+                }
+            }
+        }
+        for b in n..2 * n {
+            if self.blossombase[b] >= 0 && self.blossomparent[b] == NONE && self.label[b] == 2 && self.dual[b] < delta {
+                delta = self.dual[b];
+                delta_type = 4;
+                delta_blossom = b as i64;
+            }
+        }
+        for v in 0..n {
+            match self.label[self.inblossom[v] as usize] {
+                1 => self.dual[v] -= delta,
+                2 => self.dual[v] += delta,
+                _ => {}
+            }
+        }
+        for b in n..2 * n {
+            if self.blossombase[b] >= 0 && self.blossomparent[b] == NONE {
+                match self.label[b] {
+                    1 => self.dual[b] += delta,
+                    2 => self.dual[b] -= delta,
+                    _ => {}
+                }
+            }
+        }
+        (delta_type, delta_edge, delta_blossom)
+    }
+
+    /// The same dual adjustment as [`dual_step_full`](Self::dual_step_full), over the labelled
+    /// top-level blossoms (`active`) and the unlabelled vertices with a best edge (`free_best`)
+    /// only: O(labelled) instead of O(n). Stale best edges left by dissolved trees are
+    /// re-derived before they count.
+    fn dual_step_active(&mut self) -> (u8, i64, i64) {
+        let mut active = std::mem::take(&mut self.active);
+        active.retain(|&b| {
+            let b = b as usize;
+            let live = self.blossomparent[b] == NONE && (b < self.n || self.blossombase[b] >= 0) && self.label[b] != 0;
+            if !live {
+                self.in_active[b] = false;
+            }
+            live
+        });
+        let mut free_best = std::mem::take(&mut self.free_best);
+        // An entry stays while its best edge is set: a vertex inside a T-blossom is skipped for
+        // now but counts again once an expansion leaves it unlabelled.
+        free_best.retain(|&v| {
+            let v = v as usize;
+            let live = self.bestedge[v] != NONE;
+            if !live {
+                self.in_free_best[v] = false;
+            }
+            live
+        });
+        let mut leaves = std::mem::take(&mut self.scratch);
+        // δ₁: free vertices are S-roots and hold the smallest dual of all S-vertices.
+        let mut delta = i64::MAX;
+        for &b in &active {
+            if self.label[b as usize] == 1 {
+                leaves.clear();
+                self.leaves(b, &mut leaves);
+                for &v in &leaves {
+                    delta = delta.min(self.dual[v as usize]);
+                }
+            }
+        }
+        if delta == i64::MAX {
+            delta = 0; // No S-vertex means no free vertex: the matching is final.
+        }
+        let mut delta_type = 1;
+        let mut delta_edge = NONE;
+        let mut delta_blossom = NONE;
+        for &v in &free_best {
+            let v = v as usize;
+            if self.label[self.inblossom[v] as usize] != 0 {
+                continue;
+            }
+            self.refresh_free_bestedge(v);
+            if self.bestedge[v] != NONE {
+                let d = self.slack(self.bestedge[v] as usize);
+                if d < delta {
+                    delta = d;
+                    delta_type = 2;
+                    delta_edge = self.bestedge[v];
+                }
+            }
+        }
+        for &b in &active {
+            let b = b as usize;
+            if self.label[b] == 1 && self.bestedge[b] != NONE {
+                self.refresh_s_bestedge(b);
+            }
+            if self.label[b] == 1 && self.bestedge[b] != NONE {
+                let kslack = self.slack(self.bestedge[b] as usize);
+                debug_assert_eq!(kslack % 2, 0, "S–S slack is even with integer weights");
+                if kslack / 2 < delta {
+                    delta = kslack / 2;
+                    delta_type = 3;
+                    delta_edge = self.bestedge[b];
+                }
+            } else if b >= self.n && self.label[b] == 2 && self.dual[b] < delta {
+                delta = self.dual[b];
+                delta_type = 4;
+                delta_blossom = b as i64;
+            }
+        }
+        for &b in &active {
+            let (b, label) = (b as usize, self.label[b as usize]);
+            leaves.clear();
+            self.leaves(b as u32, &mut leaves);
+            let step = if label == 1 { -delta } else { delta };
+            for &v in &leaves {
+                self.dual[v as usize] += step;
+            }
+            if b >= self.n {
+                self.dual[b] -= step;
+            }
+        }
+        self.scratch = leaves;
+        self.active = active;
+        self.free_best = free_best;
+        (delta_type, delta_edge, delta_blossom)
+    }
+
     fn run(&mut self) {
         let n = self.n;
         if self.mode == Mode::Dissolve {
@@ -737,6 +909,10 @@ impl<'a> Solver<'a> {
                             && (self.bestedge[w as usize] == NONE || kslack < self.slack(self.bestedge[w as usize] as usize))
                         {
                             self.bestedge[w as usize] = k as i64;
+                            if self.mode == Mode::Dissolve && !self.in_free_best[w as usize] {
+                                self.in_free_best[w as usize] = true;
+                                self.free_best.push(w);
+                            }
                         }
                     }
                     if augmented {
@@ -747,62 +923,8 @@ impl<'a> Solver<'a> {
                     break;
                 }
                 // No augmenting path with the current duals: find the largest safe dual change.
-
-                let mut delta = self.dual[..n].iter().copied().min().unwrap_or(0);
-                let mut delta_type = 1;
-                let mut delta_edge = NONE;
-                let mut delta_blossom = NONE;
-                for v in 0..n {
-                    if self.mode == Mode::Dissolve && self.label[self.inblossom[v] as usize] == 0 && self.bestedge[v] != NONE {
-                        self.refresh_free_bestedge(v);
-                    }
-                    if self.label[self.inblossom[v] as usize] == 0 && self.bestedge[v] != NONE {
-                        let d = self.slack(self.bestedge[v] as usize);
-                        if d < delta {
-                            delta = d;
-                            delta_type = 2;
-                            delta_edge = self.bestedge[v];
-                        }
-                    }
-                }
-                for b in 0..2 * n {
-                    if self.mode == Mode::Dissolve && self.blossomparent[b] == NONE && self.label[b] == 1 && self.bestedge[b] != NONE {
-                        self.refresh_s_bestedge(b);
-                    }
-                    if self.blossomparent[b] == NONE && self.label[b] == 1 && self.bestedge[b] != NONE {
-                        let kslack = self.slack(self.bestedge[b] as usize);
-                        debug_assert_eq!(kslack % 2, 0, "S–S slack is even with integer weights");
-                        let d = kslack / 2;
-                        if d < delta {
-                            delta = d;
-                            delta_type = 3;
-                            delta_edge = self.bestedge[b];
-                        }
-                    }
-                }
-                for b in n..2 * n {
-                    if self.blossombase[b] >= 0 && self.blossomparent[b] == NONE && self.label[b] == 2 && self.dual[b] < delta {
-                        delta = self.dual[b];
-                        delta_type = 4;
-                        delta_blossom = b as i64;
-                    }
-                }
-                for v in 0..n {
-                    match self.label[self.inblossom[v] as usize] {
-                        1 => self.dual[v] -= delta,
-                        2 => self.dual[v] += delta,
-                        _ => {}
-                    }
-                }
-                for b in n..2 * n {
-                    if self.blossombase[b] >= 0 && self.blossomparent[b] == NONE {
-                        match self.label[b] {
-                            1 => self.dual[b] += delta,
-                            2 => self.dual[b] -= delta,
-                            _ => {}
-                        }
-                    }
-                }
+                let (delta_type, delta_edge, delta_blossom) =
+                    if self.mode == Mode::Dissolve { self.dual_step_active() } else { self.dual_step_full() };
                 match delta_type {
                     1 => break,
                     2 => {
