@@ -111,12 +111,16 @@ fn field<'a>(json: &'a str, key: &str) -> &'a str {
 
 pub fn run(args: &[&str]) -> Result<()> {
     let with_python = args.contains(&"--python");
-    let args: Vec<&str> = args.iter().copied().filter(|a| *a != "--python").collect();
-    let sizes: Vec<String> = match args.as_slice() {
-        [] => vec!["20k".into(), "200k".into()],
-        ["--sizes", list] => list.split(',').map(String::from).collect(),
-        _ => bail!("usage: cargo xtask bench tri2quad [--sizes 20k,200k,2m] [--python]"),
-    };
+    let mut only: Option<&str> = None;
+    let mut sizes: Vec<String> = vec!["20k".into(), "200k".into()];
+    let mut rest = args.iter().copied().filter(|a| *a != "--python");
+    while let Some(a) = rest.next() {
+        match (a, rest.next()) {
+            ("--sizes", Some(list)) => sizes = list.split(',').map(String::from).collect(),
+            ("--only", Some(kind @ ("sphere" | "grid"))) => only = Some(kind),
+            _ => bail!("usage: cargo xtask bench tri2quad [--sizes 20k,200k,2m] [--only sphere|grid] [--python]"),
+        }
+    }
     let py = if with_python { Some(python_env()?) } else { None };
     let bin = build_quadlink()?;
     let dir = target_dir().join("xtask-bench/tri2quad");
@@ -136,6 +140,9 @@ pub fn run(args: &[&str]) -> Result<()> {
             (format!("4:1 grid {grid} quads, random diagonals"), vec!["grid".into(), "--size".into(), "4,1".into(), "--segments".into(), grid.into()], true),
         ];
         for (k, (name, prim, has_truth)) in cases.iter().enumerate() {
+            if only.is_some_and(|o| (o == "grid") != *has_truth) {
+                continue;
+            }
             let truth = dir.join(format!("{size}-{k}-truth.obj"));
             let input = dir.join(format!("{size}-{k}-tri.obj"));
             let output = dir.join(format!("{size}-{k}-quad.obj"));
@@ -221,12 +228,14 @@ pub fn run(args: &[&str]) -> Result<()> {
         table.push_str("\nRun with `--python` to add PyMeshLab and networkx (on the 20k inputs) beside these rows.\n");
     }
     table.push_str(&format!(
-        "\nCommand: `cargo xtask bench tri2quad --sizes {}{}` (release build; phase times from the report, wall time of the whole process including reading and writing OBJ). Machine: {}.\n",
+        "\nCommand: `cargo xtask bench tri2quad --sizes {}{}{}` (release build; phase times from the report, wall time of the whole process including reading and writing OBJ). Machine: {}.\n",
         sizes.join(","),
+        only.map_or(String::new(), |o| format!(" --only {o}")),
         if py.is_some() { " --python" } else { "" },
         machine()
     ));
-    update_section("tri2quad", &table)
+    // The 2M rows take long; they get their own section so other runs do not erase them.
+    update_section(if sizes == ["2m"] { "tri2quad-2m" } else { "tri2quad" }, &table)
 }
 
 /// `cargo xtask bench matching`: the exact matching on every shared test graph, against its
