@@ -13,19 +13,19 @@ pub enum Primitive {
     /// An axis-aligned box of quads centred at the origin.
     Box {
         /// Edge lengths `X,Y,Z`.
-        #[arg(long, default_value = "1,1,1", value_parser = parse_f64_3)]
+        #[arg(long, default_value = "1,1,1", value_parser = parse_list::<f64, 3>)]
         size: [f64; 3],
         /// Quad counts per axis `NX,NY,NZ`.
-        #[arg(long, default_value = "4,4,4", value_parser = parse_u32_3)]
+        #[arg(long, default_value = "4,4,4", value_parser = parse_list::<u32, 3>)]
         segments: [u32; 3],
     },
     /// A flat grid of quads in the xy plane (an open surface).
     Grid {
         /// Extent `X,Y`.
-        #[arg(long, default_value = "4,1", value_parser = parse_f64_2)]
+        #[arg(long, default_value = "4,1", value_parser = parse_list::<f64, 2>)]
         size: [f64; 2],
         /// Quad counts `NX,NY`.
-        #[arg(long, default_value = "16,4", value_parser = parse_u32_2)]
+        #[arg(long, default_value = "16,4", value_parser = parse_list::<u32, 2>)]
         segments: [u32; 2],
     },
     /// A class-I geodesic sphere of 20·F² triangles (isotropic; no quads).
@@ -144,22 +144,12 @@ fn parse_points(s: &str, flag: &str) -> Result<Vec<[f64; 2]>> {
         .collect()
 }
 
-fn parse_f64_3(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = s.split(',').map(|t| t.trim().parse::<f64>().map_err(|e| format!("`{t}`: {e}"))).collect::<Result<_, _>>()?;
-    v.try_into().map_err(|_| "expected three comma-separated numbers".to_string())
-}
-
-fn parse_u32_3(s: &str) -> Result<[u32; 3], String> {
-    let v: Vec<u32> = s.split(',').map(|t| t.trim().parse::<u32>().map_err(|e| format!("`{t}`: {e}"))).collect::<Result<_, _>>()?;
-    v.try_into().map_err(|_| "expected three comma-separated integers".to_string())
-}
-
-fn parse_f64_2(s: &str) -> Result<[f64; 2], String> {
-    let v: Vec<f64> = s.split(',').map(|t| t.trim().parse::<f64>().map_err(|e| format!("`{t}`: {e}"))).collect::<Result<_, _>>()?;
-    v.try_into().map_err(|_| "expected two comma-separated numbers".to_string())
-}
-
-fn parse_u32_2(s: &str) -> Result<[u32; 2], String> {
-    let v: Vec<u32> = s.split(',').map(|t| t.trim().parse::<u32>().map_err(|e| format!("`{t}`: {e}"))).collect::<Result<_, _>>()?;
-    v.try_into().map_err(|_| "expected two comma-separated integers".to_string())
+/// Parses `N` comma-separated values (`1,2.5,3`), as the size and segment flags take them.
+fn parse_list<T: std::str::FromStr, const N: usize>(s: &str) -> Result<[T; N], String>
+where
+    T::Err: std::fmt::Display,
+{
+    let v: Vec<T> = s.split(',').map(|t| t.trim().parse::<T>().map_err(|e| format!("`{t}`: {e}"))).collect::<Result<_, _>>()?;
+    let got = v.len();
+    v.try_into().map_err(|_| format!("expected {N} comma-separated values, got {got}"))
 }
