@@ -63,4 +63,4 @@ pub use polymesh::PolyMesh;
 pub use rng::Rng;
 pub use sample::{SampleConfig, SurfaceSamples, farthest_point_sampling, sample_surface};
 pub use stats::{MeshStats, mesh_stats};
-pub use triangulate::{triangulate_mesh, triangulate_polygon};
+pub use triangulate::{plane_basis, triangulate_mesh, triangulate_polygon};

@@ -103,8 +103,8 @@ pub fn triangulate_mesh(mesh: &PolyMesh) -> Result<(PolyMesh, Vec<u32>), MeshErr
     Ok((tri, source))
 }
 
-/// An orthonormal basis `(u, v)` of the plane with normal `n`, with `u × v = n`.
-pub(crate) fn plane_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+/// An orthonormal basis `(u, v)` of the plane with unit normal `n`, with `u × v = n`.
+pub fn plane_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let helper = if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
     let u = helper.cross(n).normalize();
     let v = n.cross(&u);

@@ -118,12 +118,14 @@ impl Grammar {
         (lo < LEVELS).then_some(lo as u16)
     }
 
-    /// Appends the allowed id ranges to `out` (cleared first): the fast path behind
-    /// [`mask`](Self::mask) and [`is_allowed`](Self::is_allowed).
-    pub fn allowed_ranges(&self, out: &mut Vec<Range<u32>>) {
-        out.clear();
+    /// The allowed id ranges (at most two coordinate ranges, `<sep>` and `<eos>`): the fast path
+    /// behind [`allowed_ranges`](Self::allowed_ranges), [`mask`](Self::mask) and
+    /// [`is_allowed`](Self::is_allowed), without allocating.
+    fn ranges(&self) -> ([Range<u32>; 4], usize) {
+        let mut out: [Range<u32>; 4] = [0..0, 0..0, 0..0, 0..0];
+        let mut len = 0;
         if self.finished {
-            return;
+            return (out, 0);
         }
         let axis = Axis::ORDER[self.pos];
         let kinds: &[PointKind] = if self.pos == 0 {
@@ -134,24 +136,34 @@ impl Grammar {
         for &kind in kinds {
             if let Some(lo) = self.lowest_value(kind) {
                 let first = self.vocab.coord(kind, axis, lo);
-                out.push(first..first + (LEVELS - u32::from(lo)));
+                out[len] = first..first + (LEVELS - u32::from(lo));
+                len += 1;
             }
         }
         if self.pos == 0 {
             if let Some(sep) = self.vocab.sep().filter(|_| !self.seen_sep) {
-                out.push(sep..sep + 1);
+                out[len] = sep..sep + 1;
+                len += 1;
             }
             if !self.vocab.has_sep() || self.seen_sep {
-                out.push(self.vocab.eos()..self.vocab.eos() + 1);
+                out[len] = self.vocab.eos()..self.vocab.eos() + 1;
+                len += 1;
             }
         }
+        (out, len)
+    }
+
+    /// Appends the allowed id ranges to `out` (cleared first).
+    pub fn allowed_ranges(&self, out: &mut Vec<Range<u32>>) {
+        out.clear();
+        let (ranges, len) = self.ranges();
+        out.extend_from_slice(&ranges[..len]);
     }
 
     /// Whether `token` may come next.
     pub fn is_allowed(&self, token: u32) -> bool {
-        let mut ranges = Vec::with_capacity(4);
-        self.allowed_ranges(&mut ranges);
-        ranges.iter().any(|r| r.contains(&token))
+        let (ranges, len) = self.ranges();
+        ranges[..len].iter().any(|r| r.contains(&token))
     }
 
     /// Writes the allowed-next-token mask: `out[t]` is whether token `t` may come next.
@@ -161,9 +173,8 @@ impl Grammar {
     pub fn mask(&self, out: &mut [bool]) {
         assert!(out.len() >= self.vocab.size() as usize, "mask shorter than the vocabulary");
         out.fill(false);
-        let mut ranges = Vec::with_capacity(4);
-        self.allowed_ranges(&mut ranges);
-        for r in ranges {
+        let (ranges, len) = self.ranges();
+        for r in &ranges[..len] {
             out[r.start as usize..r.end as usize].fill(true);
         }
     }

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use ql_mesh::nalgebra::{Point3, Vector3};
 use ql_mesh::verify::{PolygonCheck, Rejection, check_polygon};
-use ql_mesh::{FaceId, HalfEdgeId, HalfEdgeMesh, PolyMesh, VertexId, newell_normal, polygon_area, unit_normal};
+use ql_mesh::{FaceId, HalfEdgeId, HalfEdgeMesh, PolyMesh, VertexId, newell_normal};
 
 use crate::matching::{Graph, greedy_matching, max_weight_matching, verify_optimal};
 use crate::weights::{principal_direction, q_align, q_angle};
@@ -183,13 +183,19 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
     let t_candidates = t_start.elapsed().as_secs_f64();
 
     let t_weights_start = Instant::now();
-    let face_normals: Vec<Vector3<f64>> =
-        (0..mesh.n_faces()).map(|f| unit_normal(&mesh.face_positions(f)).unwrap_or_else(Vector3::zeros)).collect();
-    let face_areas: Vec<f64> = (0..mesh.n_faces()).map(|f| polygon_area(&mesh.face_positions(f))).collect();
+    // Unit normal and area of every face, from one Newell normal each.
+    let (face_normals, face_areas): (Vec<Vector3<f64>>, Vec<f64>) = (0..mesh.n_faces())
+        .map(|f| {
+            let n = newell_normal(&mesh.face_positions(f));
+            let len = n.norm();
+            (if len > f64::MIN_POSITIVE { n / len } else { Vector3::zeros() }, 0.5 * len)
+        })
+        .unzip();
     let mut rejected = Rejections::default();
     let mut candidates = Vec::with_capacity(pairs.len());
     let mut ring_normals = Vec::new();
     let mut ring_areas = Vec::new();
+    let mut seen: Vec<FaceId> = Vec::with_capacity(16);
     for &h in &pairs {
         let (f0, f1) = (he.face(h).expect("interior"), he.face(he.twin(h)).expect("interior"));
         let (n0, n1) = (face_normals[f0.idx()], face_normals[f1.idx()]);
@@ -226,7 +232,7 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
         let edge_normal = (n0 + n1).normalize();
         ring_normals.clear();
         ring_areas.clear();
-        let mut seen: Vec<FaceId> = Vec::with_capacity(16);
+        seen.clear();
         for f in he.vertex_faces(u).chain(he.vertex_faces(v)) {
             if !seen.contains(&f) {
                 seen.push(f);

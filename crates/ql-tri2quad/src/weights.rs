@@ -33,9 +33,7 @@ pub fn q_angle(quad: &[Point3<f64>; 4]) -> f64 {
 /// The principal (maximum curvature) direction from the normals of the faces around an edge,
 /// or `None` where it is undefined (see the module docs). `normals` and `areas` are per face.
 pub fn principal_direction(edge_normal: &Vector3<f64>, normals: &[Vector3<f64>], areas: &[f64]) -> Option<Vector3<f64>> {
-    let helper = if edge_normal.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
-    let u = helper.cross(edge_normal).normalize();
-    let v = edge_normal.cross(&u);
+    let (u, v) = ql_mesh::plane_basis(edge_normal);
     let (mut cxx, mut cxy, mut cyy, mut total) = (0.0, 0.0, 0.0, 0.0);
     for (n, &a) in normals.iter().zip(areas) {
         let (x, y) = (n.dot(&u), n.dot(&v));
