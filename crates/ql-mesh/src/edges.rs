@@ -1,13 +1,29 @@
 //! The undirected edge table: every face side grouped by its undirected edge.
 //!
-//! Both the half-edge builder and [`MeshStats`](crate::MeshStats) start from this table, so
-//! "boundary edge" and "non-manifold edge" mean the same thing everywhere.
+//! The half-edge builder, [`MeshStats`](crate::MeshStats) and the metrics of `ql-eval` all
+//! start from this table, so "boundary edge" (one side) and "non-manifold edge" (three or more
+//! sides) mean the same thing everywhere.
+//!
+//! ```
+//! use ql_mesh::edges::{EdgeTable, corner_faces, side_vertices};
+//! use ql_mesh::generators::{grid, GridParams};
+//!
+//! let g = grid(&GridParams { size: [2.0, 1.0], segments: [2, 1] })?; // two quads
+//! let corners = corner_faces(&g);
+//! let table = EdgeTable::build(&g, &corners);
+//! assert_eq!(table.n_edges(), 7);
+//! let shared: Vec<_> = (0..table.n_edges()).filter(|&e| table.group(e).len() == 2).collect();
+//! assert_eq!(shared.len(), 1);
+//! let (a, b) = side_vertices(&g, &corners, table.group(shared[0])[0].corner_idx);
+//! assert_ne!(a, b);
+//! # Ok::<(), ql_mesh::MeshError>(())
+//! ```
 
 use crate::PolyMesh;
 
 /// One side of a face: the directed edge from corner `corner` to the next corner of `face`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) struct Side {
+pub struct Side {
     /// Packed undirected key `(min << 32) | max`.
     pub key: u64,
     /// Index into the mesh's corner array (`face_offsets[face] + corner`).
@@ -16,20 +32,21 @@ pub(crate) struct Side {
 
 /// All face sides sorted by undirected edge, then by corner index (so the order is deterministic).
 #[derive(Debug)]
-pub(crate) struct EdgeTable {
+pub struct EdgeTable {
+    /// Every face side, sorted by `(key, corner_idx)`.
     pub sides: Vec<Side>,
     /// `groups[e]..groups[e + 1]` are the sides of undirected edge `e`.
     pub groups: Vec<u32>,
 }
 
-/// Packs an undirected edge.
-pub(crate) fn edge_key(a: u32, b: u32) -> u64 {
+/// Packs an undirected edge: `(min << 32) | max`.
+pub fn edge_key(a: u32, b: u32) -> u64 {
     let (lo, hi) = if a < b { (a, b) } else { (b, a) };
     (u64::from(lo) << 32) | u64::from(hi)
 }
 
 /// The directed edge `(from, to)` of the side at corner index `c`.
-pub(crate) fn side_vertices(mesh: &PolyMesh, corner_to_face: &[u32], c: u32) -> (u32, u32) {
+pub fn side_vertices(mesh: &PolyMesh, corner_to_face: &[u32], c: u32) -> (u32, u32) {
     let (offsets, indices) = mesh.face_layout();
     let face = corner_to_face[c as usize] as usize;
     let (start, end) = (offsets[face], offsets[face + 1]);
@@ -37,8 +54,8 @@ pub(crate) fn side_vertices(mesh: &PolyMesh, corner_to_face: &[u32], c: u32) -> 
     (indices[c as usize], indices[next as usize])
 }
 
-/// The face of each corner.
-pub(crate) fn corner_faces(mesh: &PolyMesh) -> Vec<u32> {
+/// The face of each corner (indexed by corner index).
+pub fn corner_faces(mesh: &PolyMesh) -> Vec<u32> {
     let (offsets, _) = mesh.face_layout();
     let mut out = Vec::with_capacity(mesh.n_corners());
     for (face, w) in offsets.windows(2).enumerate() {
@@ -48,6 +65,7 @@ pub(crate) fn corner_faces(mesh: &PolyMesh) -> Vec<u32> {
 }
 
 impl EdgeTable {
+    /// Builds the table; `corner_to_face` is [`corner_faces`] of the same mesh. O(C log C).
     pub fn build(mesh: &PolyMesh, corner_to_face: &[u32]) -> Self {
         let mut sides: Vec<Side> = (0..mesh.n_corners() as u32)
             .map(|c| {
@@ -67,10 +85,12 @@ impl EdgeTable {
         Self { sides, groups }
     }
 
+    /// Number of distinct undirected edges.
     pub fn n_edges(&self) -> usize {
         self.groups.len() - 1
     }
 
+    /// The sides of undirected edge `e`, in corner order.
     pub fn group(&self, e: usize) -> &[Side] {
         &self.sides[self.groups[e] as usize..self.groups[e + 1] as usize]
     }

@@ -35,7 +35,7 @@
 
 #![deny(missing_docs)]
 
-mod edges;
+pub mod edges;
 mod error;
 pub mod generators;
 mod geometry;
