@@ -267,3 +267,42 @@ fn tri2quad_batches_directories_manifests_and_shards() {
     // Never into the input directory.
     assert!(!run(&["tri2quad", input.to_str().unwrap(), "-o", input.to_str().unwrap()]).status.success());
 }
+
+#[test]
+fn eval_json_keys_table_and_pairs() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    run_ok(&["primitive", "box", "--size", "2,1,1", "--segments", "8,4,4", "-o", &p("gt.obj")]);
+    run_ok(&["primitive", "box", "--size", "2,1,1", "--segments", "8,4,4", "--split-seed", "3", "-o", &p("tri.obj")]);
+    // Against itself: CD = HD = 0, IoU = QR = EFR = 1.
+    let table = run_ok(&["eval", &p("gt.obj"), "--gt", &p("gt.obj"), "--samples", "5000", "--iou-res", "32", "--json", &p("self.json")]);
+    assert!(table.lines().any(|l| l.split_whitespace().collect::<Vec<_>>() == ["cd", "0.000000"]), "{table}");
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(p("self.json")).unwrap()).unwrap();
+    for key in ["cd", "hd", "iou", "qr", "efr", "oep", "efc", "quality"] {
+        assert!(v.get(key).is_some(), "missing key {key}");
+    }
+    assert_eq!((v["cd"].as_f64(), v["hd"].as_f64(), v["iou"].as_f64()), (Some(0.0), Some(0.0), Some(1.0)));
+    assert!((v["efr"].as_f64().unwrap() - 1.0).abs() < 1e-12);
+    assert_eq!(v["quality"]["watertight"], true);
+    // Without a ground truth the fidelity keys are null, the topology ones are not.
+    run_ok(&["eval", &p("tri.obj"), "--json", &p("alone.json")]);
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(p("alone.json")).unwrap()).unwrap();
+    assert!(v["cd"].is_null() && v["hd"].is_null() && v["iou"].is_null() && v["efr"].is_null());
+    assert_eq!(v["qr"].as_f64(), Some(0.0));
+    // Never over an input.
+    let out = run(&["eval", &p("tri.obj"), "--json", &p("tri.obj")]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("refusing to write"));
+    // Pairs: a summary CSV with one row per pair, a plot, and a clear error for a bad row.
+    std::fs::write(p("pairs.csv"), "method,pred,gt\ntris,tri.obj,gt.obj\nquads,gt.obj,gt.obj\n").unwrap();
+    run_ok(&["eval", "--pairs", &p("pairs.csv"), "--out", &p("out"), "--samples", "2000", "--iou-res", "24"]);
+    let csv = std::fs::read_to_string(dir.path().join("out/summary.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3);
+    assert!(csv.starts_with("method,pred,gt,cd,hd,iou,qr,efr,oep,efc,error\n"));
+    let svg = std::fs::read_to_string(dir.path().join("out/summary.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains(">EFR<") && svg.contains(">tris<"));
+    std::fs::write(p("bad.csv"), "method,pred,gt\nx,gt.obj\n").unwrap();
+    let out = run(&["eval", "--pairs", &p("bad.csv"), "--out", &p("out2")]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("bad.csv: line 2: expected 3 fields, found 2"), "{err}");
+}

@@ -1,6 +1,7 @@
 //! `quadlink`: the QuadLink command-line tool. Argument parsing and output only; every
 //! algorithm lives in the library crates.
 
+mod eval;
 mod generate;
 mod info;
 mod output;
@@ -67,6 +68,9 @@ enum Command {
         #[arg(short, long)]
         output: PathBuf,
     },
+    /// The paper's metrics: CD, HD, IoU and EFR against a ground truth; QR, OEP, EFC and quality
+    /// figures of the prediction alone. With --pairs, many pairs in parallel.
+    Eval(eval::Args),
     /// Merge triangle pairs into quads by an exact maximum-weight matching (the Tri-to-Quad
     /// operator); also converts a directory or manifest of meshes in parallel.
     Tri2quad(tri2quad::Args),
@@ -109,6 +113,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Info { mesh, json } => info::run(&mesh, json),
         Command::Tokenize { mesh, mode, shared_vocab, json } => tokens::tokenize(&mesh, mode, shared_vocab, json),
         Command::Detokenize { tokens: input, output } => tokens::detokenize(&input, &output),
+        Command::Eval(args) => eval::run(&args),
         Command::Tri2quad(args) => tri2quad::run(&args),
         Command::Matching { graph, greedy } => tri2quad::matching(&graph, greedy),
         Command::Goldberg { m, n, output } => generate::goldberg(m, n, &output),

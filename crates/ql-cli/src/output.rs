@@ -22,3 +22,17 @@ pub fn write_mesh(output: &Path, mesh: &PolyMesh) -> Result<()> {
     eprintln!("wrote {} ({} vertices, {} faces)", output.display(), mesh.n_vertices(), mesh.n_faces());
     Ok(())
 }
+
+/// Writes pretty JSON atomically, never over one of `inputs`.
+pub fn write_json(path: &Path, value: &serde_json::Value, inputs: &[&Path]) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    write_text(path, &text, inputs)
+}
+
+/// Writes a text file atomically, never over one of `inputs`.
+pub fn write_text(path: &Path, text: &str, inputs: &[&Path]) -> Result<()> {
+    refuse_overwrite(path, inputs)?;
+    ql_mesh::io::write_atomic(path, |out| std::io::Write::write_all(out, text.as_bytes()))
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}

@@ -10,7 +10,7 @@ use ql_tri2quad::{Report, Strategy, Tri2QuadConfig, tri_to_quad};
 use rayon::prelude::*;
 use serde_json::{Value, json};
 
-use crate::output::{refuse_overwrite, write_mesh};
+use crate::output::{refuse_overwrite, write_json, write_mesh};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -197,13 +197,6 @@ fn print_summary(r: &Value) {
         "quads {} triangles {} quad_ratio {:.4} objective {:.6} optimal {} seconds {:.3}",
         r["quads"], r["triangles"], r["quad_ratio"].as_f64().unwrap_or(0.0), r["objective"].as_f64().unwrap_or(0.0), r["optimal"], r["seconds"].as_f64().unwrap_or(0.0)
     );
-}
-
-fn write_json(path: &Path, value: &Value, inputs: &[&Path]) -> Result<()> {
-    refuse_overwrite(path, inputs)?;
-    let text = serde_json::to_string_pretty(value)?;
-    ql_mesh::io::write_atomic(path, |out| std::io::Write::write_all(out, text.as_bytes()))?;
-    Ok(())
 }
 
 /// Mesh files under `dir`, recursively, as paths relative to it.
