@@ -8,8 +8,11 @@
 //! - `cargo xtask bench tri2quad [--sizes 20k,200k,2m]`: the Tri-to-Quad operator on a
 //!   geodesic sphere and a triangulated 4:1 quad grid: phase times, quad ratio, OEP, recovery.
 //! - `cargo xtask bench matching`: the exact matching on every shared graph with a known optimum.
+//! - `cargo xtask bench eval [--no-python]`: CD/HD, IoU and EFR timings, beside trimesh + SciPy
+//!   on the same sample sets.
 
 mod bench;
+mod eval;
 mod token;
 mod tri2quad;
 
@@ -22,6 +25,7 @@ fn main() -> Result<()> {
         ["bench", "token", rest @ ..] => token::run(rest),
         ["bench", "tri2quad", rest @ ..] => tri2quad::run(rest),
         ["bench", "matching", rest @ ..] => tri2quad::matching(rest),
-        _ => bail!("usage: cargo xtask bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching"),
+        ["bench", "eval", rest @ ..] => eval::run(rest),
+        _ => bail!("usage: cargo xtask bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python]"),
     }
 }

@@ -153,3 +153,12 @@ where
     let got = v.len();
     v.try_into().map_err(|_| format!("expected {N} comma-separated values, got {got}"))
 }
+
+/// `quadlink sample`: a seeded area-weighted point cloud with normals.
+pub fn sample(mesh: &std::path::Path, n_points: usize, seed: u64, output: &std::path::Path) -> anyhow::Result<()> {
+    crate::output::refuse_overwrite(output, &[mesh])?;
+    let m = ql_mesh::read_mesh(mesh)?;
+    let s = ql_mesh::sample_surface(&m, &ql_mesh::SampleConfig { n_points, seed })?;
+    let cloud = ql_mesh::PolyMesh::new(s.points, Vec::new())?.with_normals(s.normals)?;
+    crate::output::write_mesh(output, &cloud)
+}

@@ -71,6 +71,21 @@ enum Command {
     /// The paper's metrics: CD, HD, IoU and EFR against a ground truth; QR, OEP, EFC and quality
     /// figures of the prediction alone. With --pairs, many pairs in parallel.
     Eval(eval::Args),
+    /// Draw points uniformly by area on a mesh's surface (seeded) and write them with their
+    /// face normals as a point cloud (.ply, .obj or .off without faces).
+    Sample {
+        /// The mesh file.
+        mesh: PathBuf,
+        /// Number of points.
+        #[arg(short = 'n', long, default_value_t = 100_000)]
+        points: usize,
+        /// Seed of the sampler.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output point cloud.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
     /// Merge triangle pairs into quads by an exact maximum-weight matching (the Tri-to-Quad
     /// operator); also converts a directory or manifest of meshes in parallel.
     Tri2quad(tri2quad::Args),
@@ -114,6 +129,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Tokenize { mesh, mode, shared_vocab, json } => tokens::tokenize(&mesh, mode, shared_vocab, json),
         Command::Detokenize { tokens: input, output } => tokens::detokenize(&input, &output),
         Command::Eval(args) => eval::run(&args),
+        Command::Sample { mesh, points, seed, output } => generate::sample(&mesh, points, seed, &output),
         Command::Tri2quad(args) => tri2quad::run(&args),
         Command::Matching { graph, greedy } => tri2quad::matching(&graph, greedy),
         Command::Goldberg { m, n, output } => generate::goldberg(m, n, &output),

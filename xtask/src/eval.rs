@@ -1,0 +1,127 @@
+//! `cargo xtask bench eval`: the ql-eval criterion figures (CD + HD with 100k samples per
+//! side, IoU at 128³ on 10k-face meshes, EFR on a 10k-face mesh) and, where Python is
+//! available, trimesh + SciPy on the same sample sets and grid.
+
+use anyhow::{Context, Result};
+
+use crate::bench::{build_quadlink, machine, quadlink, root, target_dir, update_section};
+
+/// A virtual environment with numpy, SciPy, trimesh and rtree under the target folder.
+fn python_env() -> Result<std::path::PathBuf> {
+    let venv = target_dir().join("xtask-venv-eval");
+    let python = venv.join("bin/python");
+    if !python.exists() {
+        let ok = std::process::Command::new("python3").args(["-m", "venv"]).arg(&venv).status()?.success();
+        anyhow::ensure!(ok, "python3 -m venv failed");
+        let ok = std::process::Command::new(venv.join("bin/pip"))
+            .args(["install", "-q", "numpy", "scipy", "trimesh", "rtree"])
+            .status()?
+            .success();
+        anyhow::ensure!(ok, "installing numpy, scipy, trimesh and rtree failed");
+    }
+    Ok(python)
+}
+
+/// A number from a flat JSON object, as text.
+fn field(json: &str, key: &str) -> Option<f64> {
+    let needle = format!("\"{key}\":");
+    let i = json.find(&needle)?;
+    json[i + needle.len()..].trim_start().split([',', '\n', '}']).next()?.trim().parse().ok()
+}
+
+/// Median times of the criterion `eval` benches, in seconds, by bench name.
+fn criterion() -> Result<Vec<(String, f64)>> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = std::process::Command::new(cargo)
+        .args(["bench", "-p", "ql-benches", "--bench", "eval"])
+        .current_dir(root())
+        .output()
+        .context("running the criterion eval bench")?;
+    anyhow::ensure!(out.status.success(), "cargo bench failed: {}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let mut rows: Vec<(String, f64)> = Vec::new();
+    let mut name = String::new();
+    for line in text.lines() {
+        let t = line.trim();
+        if let Some(rest) = t.strip_prefix("eval/") {
+            name = rest.split_whitespace().next().unwrap_or("").to_string();
+        }
+        // `time: [lo unit mid unit hi unit]`; the first after each name is the measurement.
+        if let Some(rest) = t.split("time:").nth(1) {
+            if name.is_empty() {
+                continue;
+            }
+            let v: Vec<&str> = rest.trim().trim_start_matches('[').split_whitespace().collect();
+            if v.len() >= 4 {
+                let scale = match v[3] {
+                    "s" => 1.0,
+                    "ms" => 1e-3,
+                    "µs" | "us" => 1e-6,
+                    _ => 1e-9,
+                };
+                rows.push((std::mem::take(&mut name), v[2].parse::<f64>()? * scale));
+            }
+        }
+    }
+    Ok(rows)
+}
+
+pub fn run(args: &[&str]) -> Result<()> {
+    let with_python = match args {
+        [] => true,
+        ["--no-python"] => false,
+        _ => anyhow::bail!("usage: cargo xtask bench eval [--no-python]"),
+    };
+    let bin = build_quadlink()?;
+    let dir = target_dir().join("xtask-bench/eval");
+    std::fs::create_dir_all(&dir)?;
+    let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    // The pair of the criterion bench: two 10,000-quad tori.
+    for (name, minor, maj, min) in [("pred.obj", "0.3", "100", "100"), ("gt.obj", "0.28", "125", "80")] {
+        quadlink(&bin, &["primitive", "torus", "--major-radius", "0.7", "--minor-radius", minor, "--major-segments", maj, "--minor-segments", min, "-o", &path(name)])?;
+    }
+    quadlink(&bin, &["sample", &path("pred.obj"), "-n", "100000", "--seed", "0", "-o", &path("a.ply")])?;
+    quadlink(&bin, &["sample", &path("gt.obj"), "-n", "100000", "--seed", "0", "-o", &path("b.ply")])?;
+    quadlink(&bin, &["eval", &path("pred.obj"), "--gt", &path("gt.obj"), "--normalize", "none", "--json", &path("ours.json")])?;
+    let ours = std::fs::read_to_string(path("ours.json"))?;
+    let (cd, hd, iou) = (field(&ours, "cd"), field(&ours, "hd"), field(&ours, "iou"));
+
+    let times = criterion()?;
+    let time = |name: &str| times.iter().find(|(n, _)| n == name).map(|(_, t)| *t);
+    let py = if with_python {
+        let python = python_env()?;
+        let script = root().join("benches/python/trimesh_eval.py");
+        let out = std::process::Command::new(python)
+            .arg(script)
+            .args([path("a.ply"), path("b.ply"), path("pred.obj"), path("gt.obj"), "128".into()])
+            .output()?;
+        anyhow::ensure!(out.status.success(), "trimesh_eval.py failed: {}", String::from_utf8_lossy(&out.stderr));
+        Some(String::from_utf8(out.stdout)?)
+    } else {
+        None
+    };
+    let pyf = |k: &str| py.as_deref().and_then(|j| field(j, k));
+    let fmt_s = |t: Option<f64>| t.map_or("–".to_string(), |t| if t < 1.0 { format!("{:.1} ms", t * 1e3) } else { format!("{t:.2} s") });
+    let ratio = |ours: Option<f64>, theirs: Option<f64>| match (ours, theirs) {
+        (Some(a), Some(b)) => format!("{:.1}×", b / a),
+        _ => "–".into(),
+    };
+    let num = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.6}"));
+    let mut table = String::from("| figure | ql-eval (median) | target | trimesh + SciPy | their time / ours |\n|---|---|---|---|---|\n");
+    let cd_total = time("cd_hd_100k_samples_per_side");
+    let cd_tree = time("cd_hd_100k_points_kdtree_only");
+    table += &format!("| CD + HD, 100k samples per side, sampling included | {} | < 0.5 s | – | – |\n", fmt_s(cd_total));
+    table += &format!("| CD + HD on the same two 100k sample sets (trees + queries) | {} | – | {} (cKDTree, all cores) | {} |\n", fmt_s(cd_tree), fmt_s(pyf("cd_seconds")), ratio(cd_tree, pyf("cd_seconds")));
+    table += &format!("| CD + HD, 100k samples, exact point-to-surface (BVH) | {} | – | – | – |\n", fmt_s(time("cd_hd_100k_samples_exact_point_to_surface")));
+    let iou_closed = time("iou_128_cubed_10k_faces");
+    table += &format!("| IoU 128³, two closed 10k-quad tori | {} | < 2 s | {} (`contains`, ray parity) | {} |\n", fmt_s(iou_closed), fmt_s(pyf("iou_seconds")), ratio(iou_closed, pyf("iou_seconds")));
+    table += &format!("| IoU 128³, the same tori with every 50th face removed (open: per-voxel winding numbers) | {} | < 2 s | – | – |\n", fmt_s(time("iou_128_cubed_10k_faces_open")));
+    table += &format!("| EFR, 9,600-quad box (12 feature lines) against its random half-split | {} | < 1 s | – | – |\n", fmt_s(time("efr_10k_faces")));
+    table += &format!(
+        "\nValues on the torus pair: ql-eval CD {} / HD {} / IoU {}; SciPy CD {} / HD {} on the same sample sets (written by `quadlink sample`), trimesh IoU {} on the same grid. \
+         Machine: {}. Command: `cargo xtask bench eval` (criterion medians of `cargo bench -p ql-benches --bench eval`; Python timings exclude loading).\n",
+        num(cd), num(hd), num(iou), num(pyf("cd")), num(pyf("hd")), num(pyf("iou")), machine()
+    );
+    println!("{table}");
+    update_section("eval", &table)
+}
