@@ -43,8 +43,8 @@ def iou(pred, gt, res):
     pts = lo + np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1) * step
     t0 = time.perf_counter()
     # In chunks: `contains` holds several arrays per query point (all 128^3 at once needs
-    # more than 17 GB).
-    chunk = 65536
+    # more than 17 GB; 65,536 at a time still does).
+    chunk = 8192
     a = np.concatenate([pred.contains(pts[i:i + chunk]) for i in range(0, len(pts), chunk)])
     b = np.concatenate([gt.contains(pts[i:i + chunk]) for i in range(0, len(pts), chunk)])
     seconds = time.perf_counter() - t0

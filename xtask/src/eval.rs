@@ -22,6 +22,11 @@ fn python_env() -> Result<std::path::PathBuf> {
     Ok(python)
 }
 
+/// trimesh's `contains` (ray parity through an R-tree) needs about 20 minutes per million
+/// voxels here (139 s at 48³ for the two tori), so its IoU runs on a 32³ grid and is compared
+/// with ql-eval on the same grid.
+const PY_IOU_RES: usize = 32;
+
 /// A number from a flat JSON object, as text.
 fn field(json: &str, key: &str) -> Option<f64> {
     let needle = format!("\"{key}\":");
@@ -85,6 +90,12 @@ pub fn run(args: &[&str]) -> Result<()> {
     quadlink(&bin, &["eval", &path("pred.obj"), "--gt", &path("gt.obj"), "--normalize", "none", "--json", &path("ours.json")])?;
     let ours = std::fs::read_to_string(path("ours.json"))?;
     let (cd, hd, iou) = (field(&ours, "cd"), field(&ours, "hd"), field(&ours, "iou"));
+    let res = PY_IOU_RES.to_string();
+    quadlink(&bin, &["eval", &path("pred.obj"), "--gt", &path("gt.obj"), "--normalize", "none", "--iou-res", &res, "--samples", "1000", "--json", &path("ours32.json")])?;
+    let ours32 = std::fs::read_to_string(path("ours32.json"))?;
+    // The time per metric is under "seconds" (the first "iou" key after it).
+    let iou32_seconds = ours32.split("\"seconds\"").nth(1).and_then(|s| field(s, "iou"));
+    let iou32 = field(&ours32, "iou");
 
     let times = criterion()?;
     let time = |name: &str| times.iter().find(|(n, _)| n == name).map(|(_, t)| *t);
@@ -93,7 +104,7 @@ pub fn run(args: &[&str]) -> Result<()> {
         let script = root().join("benches/python/trimesh_eval.py");
         let out = std::process::Command::new(python)
             .arg(script)
-            .args([path("a.ply"), path("b.ply"), path("pred.obj"), path("gt.obj"), "128".into()])
+            .args([path("a.ply"), path("b.ply"), path("pred.obj"), path("gt.obj"), PY_IOU_RES.to_string()])
             .output()?;
         anyhow::ensure!(out.status.success(), "trimesh_eval.py failed: {}", String::from_utf8_lossy(&out.stderr));
         Some(String::from_utf8(out.stdout)?)
@@ -114,13 +125,19 @@ pub fn run(args: &[&str]) -> Result<()> {
     table += &format!("| CD + HD on the same two 100k sample sets (trees + queries) | {} | – | {} (cKDTree, all cores) | {} |\n", fmt_s(cd_tree), fmt_s(pyf("cd_seconds")), ratio(cd_tree, pyf("cd_seconds")));
     table += &format!("| CD + HD, 100k samples, exact point-to-surface (BVH) | {} | – | – | – |\n", fmt_s(time("cd_hd_100k_samples_exact_point_to_surface")));
     let iou_closed = time("iou_128_cubed_10k_faces");
-    table += &format!("| IoU 128³, two closed 10k-quad tori | {} | < 2 s | {} (`contains`, ray parity) | {} |\n", fmt_s(iou_closed), fmt_s(pyf("iou_seconds")), ratio(iou_closed, pyf("iou_seconds")));
+    table += &format!("| IoU 128³, two closed 10k-quad tori | {} | < 2 s | – | – |\n", fmt_s(iou_closed));
+    table += &format!(
+        "| IoU {PY_IOU_RES}³, the same tori (one `quadlink eval` run) | {} | – | {} (`contains`, ray parity) | {} |\n",
+        fmt_s(iou32_seconds),
+        fmt_s(pyf("iou_seconds")),
+        ratio(iou32_seconds, pyf("iou_seconds"))
+    );
     table += &format!("| IoU 128³, the same tori with every 50th face removed (open: per-voxel winding numbers) | {} | < 2 s | – | – |\n", fmt_s(time("iou_128_cubed_10k_faces_open")));
     table += &format!("| EFR, 9,600-quad box (12 feature lines) against its random half-split | {} | < 1 s | – | – |\n", fmt_s(time("efr_10k_faces")));
     table += &format!(
-        "\nValues on the torus pair: ql-eval CD {} / HD {} / IoU {}; SciPy CD {} / HD {} on the same sample sets (written by `quadlink sample`), trimesh IoU {} on the same grid. \
+        "\nValues on the torus pair: ql-eval CD {} / HD {} / IoU {} (128³) / IoU {} ({PY_IOU_RES}³); SciPy CD {} / HD {} on the same sample sets (written by `quadlink sample`), trimesh IoU {} on the same {PY_IOU_RES}³ grid. \
          Machine: {}. Command: `cargo xtask bench eval` (criterion medians of `cargo bench -p ql-benches --bench eval`; Python timings exclude loading).\n",
-        num(cd), num(hd), num(iou), num(pyf("cd")), num(pyf("hd")), num(pyf("iou")), machine()
+        num(cd), num(hd), num(iou), num(iou32), num(pyf("cd")), num(pyf("hd")), num(pyf("iou")), machine()
     );
     println!("{table}");
     update_section("eval", &table)

@@ -1,4 +1,4 @@
-//! `quadlink goldberg` and `quadlink primitive`.
+//! `quadlink goldberg`, `quadlink primitive` and `quadlink sample`.
 
 use std::path::Path;
 
@@ -6,7 +6,7 @@ use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use ql_mesh::generators::{self as shapes, CapStyle};
 
-use crate::output::write_mesh;
+use crate::output::{refuse_overwrite, write_mesh};
 
 #[derive(Debug, Subcommand)]
 pub enum Primitive {
@@ -155,10 +155,10 @@ where
 }
 
 /// `quadlink sample`: a seeded area-weighted point cloud with normals.
-pub fn sample(mesh: &std::path::Path, n_points: usize, seed: u64, output: &std::path::Path) -> anyhow::Result<()> {
-    crate::output::refuse_overwrite(output, &[mesh])?;
+pub fn sample(mesh: &Path, n_points: usize, seed: u64, output: &Path) -> Result<()> {
+    refuse_overwrite(output, &[mesh])?;
     let m = ql_mesh::read_mesh(mesh)?;
     let s = ql_mesh::sample_surface(&m, &ql_mesh::SampleConfig { n_points, seed })?;
     let cloud = ql_mesh::PolyMesh::new(s.points, Vec::new())?.with_normals(s.normals)?;
-    crate::output::write_mesh(output, &cloud)
+    write_mesh(output, &cloud)
 }

@@ -22,7 +22,7 @@ use rayon::prelude::*;
 
 use crate::bvh::Bvh;
 use crate::error::{EvalError, Which, check_finite};
-use crate::kdtree::KdTree;
+use ql_mesh::kdtree::KdTree;
 use crate::triangles;
 
 /// How a sample is matched to the other surface.

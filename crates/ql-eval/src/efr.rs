@@ -44,7 +44,7 @@ use ql_mesh::nalgebra::{Point3, Vector3};
 use ql_mesh::{normal_angle, unit_normal};
 
 use crate::error::{EvalError, Which, check_finite};
-use crate::kdtree::KdTree;
+use ql_mesh::kdtree::KdTree;
 
 /// Configuration of [`edge_flow_ratio`]. Defaults are the paper's where it gives one.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -40,7 +40,6 @@ mod efr;
 mod error;
 mod evaluate;
 mod iou;
-pub mod kdtree;
 mod quality;
 mod topology;
 pub mod winding;

@@ -41,6 +41,7 @@ pub mod generators;
 mod geometry;
 mod halfedge;
 pub mod io;
+pub mod kdtree;
 mod normalize;
 mod polymesh;
 mod rng;

@@ -5,6 +5,11 @@ use nalgebra::Point3;
 
 use crate::geometry::{is_convex, normal_angle, unit_normal, vertex_centroid};
 
+/// Angles within this many degrees of a threshold count as on it: a corner that is exactly
+/// 30° by construction (the fan of a 12-gon cap) comes out of floating point as 29.99999999999°
+/// and must not be rejected for it.
+pub const ANGLE_EPS_DEG: f64 = 1e-9;
+
 /// Thresholds of [`check_polygon`]; the defaults are the paper's (appendix A.3 and B.4).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PolygonCheck {
@@ -83,7 +88,8 @@ pub fn diagonal_dihedrals(quad: &[Point3<f64>; 4]) -> Option<[f64; 2]> {
 /// (the paper's "streamlined verification").
 ///
 /// # Errors
-/// The first [`Rejection`], in the order listed on its variants.
+/// The first [`Rejection`], in the order listed on its variants. Angle thresholds are
+/// inclusive, up to [`ANGLE_EPS_DEG`].
 ///
 /// ```
 /// use nalgebra::Point3;
@@ -101,7 +107,7 @@ pub fn check_polygon(points: &[Point3<f64>], check: &PolygonCheck) -> Result<(),
     }
     for (corner, a) in corner_angles(points).into_iter().enumerate() {
         let degrees = a.to_degrees();
-        if !(check.angle_min_deg..=check.angle_max_deg).contains(&degrees) {
+        if !(check.angle_min_deg - ANGLE_EPS_DEG..=check.angle_max_deg + ANGLE_EPS_DEG).contains(&degrees) {
             return Err(Rejection::Angle { corner, degrees });
         }
     }
@@ -116,7 +122,7 @@ pub fn check_polygon(points: &[Point3<f64>], check: &PolygonCheck) -> Result<(),
         let folds = diagonal_dihedrals(&quad).ok_or(Rejection::Degenerate)?;
         for (diagonal, f) in folds.into_iter().enumerate() {
             let degrees = f.to_degrees();
-            if degrees > check.dihedral_max_deg {
+            if degrees > check.dihedral_max_deg + ANGLE_EPS_DEG {
                 return Err(Rejection::Dihedral { diagonal, degrees });
             }
         }

@@ -4,8 +4,20 @@
 //! most [`LEAF_SIZE`] points); points are stored in tree order so a leaf scan reads contiguous
 //! memory. Queries are exact: a node is skipped only when its box is provably farther than the
 //! best distance found so far. The O(N·M) scans in the tests are the reference.
+//!
+//! ```
+//! use ql_mesh::kdtree::KdTree;
+//! use ql_mesh::nalgebra::Point3;
+//!
+//! let pts: Vec<_> = (0..10).map(|i| Point3::new(f64::from(i), 0.0, 0.0)).collect();
+//! let tree = KdTree::build(&pts);
+//! assert_eq!(tree.nearest(&Point3::new(3.2, 1.0, 0.0)).map(|(i, _)| i), Some(3));
+//! let mut knn = Vec::new();
+//! tree.nearest_k(&Point3::new(3.2, 0.0, 0.0), 3, &mut knn);
+//! assert_eq!(knn.iter().map(|&(i, _)| i).collect::<Vec<_>>(), [3, 4, 2]);
+//! ```
 
-use ql_mesh::nalgebra::Point3;
+use nalgebra::Point3;
 
 /// Largest number of points in a leaf.
 pub const LEAF_SIZE: usize = 8;
@@ -123,6 +135,52 @@ impl KdTree {
         Some(best)
     }
 
+    /// The `k` nearest points to `q` as `(caller index, squared distance)`, nearest first;
+    /// equal distances are ordered by caller index, so the answer is exactly the first `k` of
+    /// the full list sorted by `(distance, index)`. Fewer when the tree holds fewer points.
+    pub fn nearest_k(&self, q: &Point3<f64>, k: usize, out: &mut Vec<(u32, f64)>) {
+        out.clear();
+        if self.points.is_empty() || k == 0 {
+            return;
+        }
+        let q = [q.x, q.y, q.z];
+        // `out` is kept sorted by (distance, index); its last entry bounds the search once full.
+        let mut stack: Vec<u32> = vec![0];
+        while let Some(n) = stack.pop() {
+            let node = &self.nodes[n as usize];
+            let bound = if out.len() == k { out[k - 1].1 } else { f64::INFINITY };
+            if box_dist2(&node.lo, &node.hi, &q) > bound {
+                continue;
+            }
+            if node.end != u32::MAX {
+                for i in node.start as usize..node.end as usize {
+                    let d = dist2(&self.points[i], &q);
+                    let item = (self.index[i], d);
+                    let full = out.len() == k;
+                    if full && (d, item.0) >= (out[k - 1].1, out[k - 1].0) {
+                        continue;
+                    }
+                    let at = out.partition_point(|&(j, e)| (e, j) < (d, item.0));
+                    out.insert(at, item);
+                    if out.len() > k {
+                        out.pop();
+                    }
+                }
+                continue;
+            }
+            let (l, r) = (node.start, node.start + 1);
+            let dl = box_dist2(&self.nodes[l as usize].lo, &self.nodes[l as usize].hi, &q);
+            let dr = box_dist2(&self.nodes[r as usize].lo, &self.nodes[r as usize].hi, &q);
+            if dl <= dr {
+                stack.push(r);
+                stack.push(l);
+            } else {
+                stack.push(l);
+                stack.push(r);
+            }
+        }
+    }
+
     /// Appends to `out` the caller indices of every point within distance `radius` of `q`
     /// (inclusive), in tree order.
     pub fn within(&self, q: &Point3<f64>, radius: f64, out: &mut Vec<u32>) {
@@ -206,7 +264,7 @@ fn build_node(items: &mut [([f64; 3], u32)], offset: usize, n: usize, nodes: &mu
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ql_mesh::Rng;
+    use crate::Rng;
 
     fn cloud(n: usize, seed: u64) -> Vec<Point3<f64>> {
         let mut rng = Rng::seed_from_u64(seed);
@@ -234,6 +292,27 @@ mod tests {
                 .collect();
             assert_eq!(got, want);
         }
+    }
+
+    #[test]
+    fn k_nearest_matches_sorted_brute_force() {
+        let mut pts = cloud(1500, 4);
+        // Exact duplicates exercise the tie rule.
+        pts.extend_from_within(..50);
+        let tree = KdTree::build(&pts);
+        let mut got = Vec::new();
+        for q in cloud(200, 5) {
+            for k in [1, 7, 20] {
+                tree.nearest_k(&q, k, &mut got);
+                let mut want: Vec<(u32, f64)> =
+                    (0..pts.len() as u32).map(|i| (i, (pts[i as usize] - q).norm_squared())).collect();
+                want.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+                want.truncate(k);
+                assert_eq!(got, want);
+            }
+        }
+        tree.nearest_k(&Point3::origin(), 5000, &mut got);
+        assert_eq!(got.len(), pts.len());
     }
 
     #[test]
