@@ -306,3 +306,29 @@ fn eval_json_keys_table_and_pairs() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("bad.csv: line 2: expected 3 fields, found 2"), "{err}");
 }
+
+#[test]
+fn reassemble_reports_and_reproduces() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    run_ok(&["goldberg", "--m", "3", "--n", "1", "-o", &p("gp.obj")]);
+    for retrieval in ["euclidean", "oracle"] {
+        let out = run_ok(&["reassemble", &p("gp.obj"), "-o", &p("re.obj"), "--retrieval", retrieval, "--arities", "6,5", "--json", &p("r.json")]);
+        assert!(out.starts_with("recon_rate 1.0000 face_accuracy 1.0000 conflicts 0"), "{out}");
+        let v: Value = serde_json::from_str(&std::fs::read_to_string(p("r.json")).unwrap()).unwrap();
+        for key in ["recon_rate", "face_accuracy", "conflicts", "seconds"] {
+            assert!(v.get(key).is_some(), "missing {key}");
+        }
+        assert_eq!(v["faces_by_arity"]["5"], 12);
+        // The output keeps the input's vertices exactly.
+        assert_eq!(info_json(Path::new(&p("re.obj")))["vertices"], info_json(Path::new(&p("gp.obj")))["vertices"]);
+        std::fs::remove_file(p("re.obj")).unwrap();
+    }
+    // Quad-first on a hexagonal mesh makes quads that are not the original faces.
+    run_ok(&["reassemble", &p("gp.obj"), "-o", &p("q.obj"), "--no-centroid", "--json", &p("q.json")]);
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(p("q.json")).unwrap()).unwrap();
+    assert_eq!(v["face_accuracy"].as_f64(), Some(0.0));
+    // Never over its input.
+    let out = run(&["reassemble", &p("gp.obj"), "-o", &p("gp.obj")]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("refusing to write"));
+}

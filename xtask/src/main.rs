@@ -10,7 +10,10 @@
 //! - `cargo xtask bench matching`: the exact matching on every shared graph with a known optimum.
 //! - `cargo xtask bench eval [--no-python]`: CD/HD, IoU and EFR timings, beside trimesh + SciPy
 //!   on the same sample sets.
+//! - `cargo xtask bench assembly`: Stage III on ground-truth anchors in the paper's Table 2
+//!   layout (Euclidean and oracle retrieval × ablations), and its throughput.
 
+mod assembly;
 mod bench;
 mod eval;
 mod token;
@@ -26,6 +29,7 @@ fn main() -> Result<()> {
         ["bench", "tri2quad", rest @ ..] => tri2quad::run(rest),
         ["bench", "matching", rest @ ..] => tri2quad::matching(rest),
         ["bench", "eval", rest @ ..] => eval::run(rest),
-        _ => bail!("usage: cargo xtask bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python]"),
+        ["bench", "assembly", rest @ ..] => assembly::run(rest),
+        _ => bail!("usage: cargo xtask bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly"),
     }
 }

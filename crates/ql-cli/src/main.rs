@@ -5,6 +5,7 @@ mod eval;
 mod generate;
 mod info;
 mod output;
+mod reassemble;
 mod tokens;
 mod tri2quad;
 
@@ -86,6 +87,9 @@ enum Command {
         #[arg(short, long)]
         output: PathBuf,
     },
+    /// Assemble a mesh's own anchors (vertices, face centroids) again with Stage III and report
+    /// how much came back (`recon_rate`, `face_accuracy`, `conflicts`, `seconds`).
+    Reassemble(reassemble::Args),
     /// Merge triangle pairs into quads by an exact maximum-weight matching (the Tri-to-Quad
     /// operator); also converts a directory or manifest of meshes in parallel.
     Tri2quad(tri2quad::Args),
@@ -129,6 +133,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Tokenize { mesh, mode, shared_vocab, json } => tokens::tokenize(&mesh, mode, shared_vocab, json),
         Command::Detokenize { tokens: input, output } => tokens::detokenize(&input, &output),
         Command::Eval(args) => eval::run(&args),
+        Command::Reassemble(args) => reassemble::run(&args),
         Command::Sample { mesh, points, seed, output } => generate::sample(&mesh, points, seed, &output),
         Command::Tri2quad(args) => tri2quad::run(&args),
         Command::Matching { graph, greedy } => tri2quad::matching(&graph, greedy),
