@@ -18,7 +18,8 @@
 //! voxels cannot be separated by the surface (the segment between their centres lies in their
 //! two cells), so this is the same answer with an order of magnitude fewer evaluations. Open
 //! and non-manifold meshes, where the winding number varies continuously off the surface,
-//! are evaluated at every voxel.
+//! are evaluated at every voxel, in blocks of 4³ voxels that share one tree traversal
+//! ([`WindingNumber::eval_block`]).
 
 use std::collections::VecDeque;
 
@@ -162,14 +163,7 @@ fn inside_grid(grid: &Grid, wn: &WindingNumber, closed: bool, threshold: f64) ->
     let n = grid.n;
     let total = n * n * n;
     if !closed {
-        return (0..total)
-            .into_par_iter()
-            .with_min_len(4096)
-            .map(|idx| {
-                let (i, j, k) = grid.voxel(idx);
-                wn.eval(&grid.center(i, j, k)) >= threshold
-            })
-            .collect();
+        return inside_blocks(grid, wn, threshold);
     }
     // 1. Voxels whose cell may touch a triangle.
     let half_diag2 = 0.25 * grid.step.iter().map(|s| s * s).sum::<f64>() * (1.0 + 1e-9);
@@ -256,6 +250,46 @@ fn inside_grid(grid: &Grid, wn: &WindingNumber, closed: bool, threshold: f64) ->
             }
         })
         .collect()
+}
+
+/// Edge of the voxel blocks evaluated together by [`WindingNumber::eval_block`].
+const BLOCK: usize = 4;
+
+/// Inside flags of every voxel, evaluated in blocks of `BLOCK³` voxels (z-slabs in parallel,
+/// concatenated in order, so the result does not depend on the thread count).
+fn inside_blocks(grid: &Grid, wn: &WindingNumber, threshold: f64) -> Vec<bool> {
+    let n = grid.n;
+    let slabs: Vec<Vec<bool>> = (0..n.div_ceil(BLOCK))
+        .into_par_iter()
+        .map(|kb| {
+            let (k0, k1) = (kb * BLOCK, ((kb + 1) * BLOCK).min(n));
+            let mut flags = vec![false; n * n * (k1 - k0)];
+            let mut points = Vec::with_capacity(BLOCK * BLOCK * BLOCK);
+            let mut slots = Vec::with_capacity(BLOCK * BLOCK * BLOCK);
+            let mut w = vec![0.0; BLOCK * BLOCK * BLOCK];
+            for jb in (0..n).step_by(BLOCK) {
+                for ib in (0..n).step_by(BLOCK) {
+                    points.clear();
+                    slots.clear();
+                    for k in k0..k1 {
+                        for j in jb..(jb + BLOCK).min(n) {
+                            for i in ib..(ib + BLOCK).min(n) {
+                                points.push(grid.center(i, j, k));
+                                slots.push(((k - k0) * n + j) * n + i);
+                            }
+                        }
+                    }
+                    let w = &mut w[..points.len()];
+                    wn.eval_block(&points, w);
+                    for (&slot, &value) in slots.iter().zip(w.iter()) {
+                        flags[slot] = value >= threshold;
+                    }
+                }
+            }
+            flags
+        })
+        .collect();
+    slabs.concat()
 }
 
 /// Counts voxels from two inside-flag grids.

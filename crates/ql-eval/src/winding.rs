@@ -11,6 +11,12 @@
 //! `(p̃ − q) · N / (4π |p̃ − q|³)`, with `p̃` the area-weighted centre and `N` the summed vector
 //! area of its triangles; nearer nodes are opened, and leaves are summed exactly.
 //! [`winding_number_naive`] is the O(T) exact sum, the reference.
+//!
+//! [`WindingNumber::eval_block`] answers a block of nearby points with one traversal: a node
+//! is expanded by its dipole for every point when the whole block's bounding box is farther
+//! than `beta` radii from its centre (so each point gets a far field at least as accurate as
+//! its own traversal would give it), leaves near the block are summed exactly for every point.
+//! The per-point work is then a tight loop, and the traversal is shared.
 
 use std::f64::consts::PI;
 
@@ -74,6 +80,45 @@ impl WindingNumber {
     /// The triangles, in tree order.
     pub fn triangles(&self) -> &[[Point3<f64>; 3]] {
         &self.bvh.tris
+    }
+
+    /// The approximate winding numbers of `points` (a spatially compact block) into `out`.
+    pub fn eval_block(&self, points: &[Point3<f64>], out: &mut [f64]) {
+        out.iter_mut().for_each(|w| *w = 0.0);
+        let tris = &self.bvh.tris;
+        if tris.is_empty() || points.is_empty() {
+            return;
+        }
+        let lo = points.iter().fold(points[0], |a, p| a.inf(p));
+        let hi = points.iter().fold(points[0], |a, p| a.sup(p));
+        let mut stack: Vec<u32> = vec![0];
+        while let Some(n) = stack.pop() {
+            let node = &self.nodes[n as usize];
+            let c = &node.center;
+            let mut d2 = 0.0;
+            for k in 0..3 {
+                let t = (lo[k] - c[k]).max(c[k] - hi[k]).max(0.0);
+                d2 += t * t;
+            }
+            if d2 > node.accept2 {
+                let nv = &node.vector_area;
+                for (p, w) in points.iter().zip(out.iter_mut()) {
+                    let d = [c[0] - p.x, c[1] - p.y, c[2] - p.z];
+                    let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                    *w += (d[0] * nv[0] + d[1] * nv[1] + d[2] * nv[2]) / (r2 * r2.sqrt());
+                }
+            } else if node.end != u32::MAX {
+                for t in &tris[node.start as usize..node.end as usize] {
+                    for (p, w) in points.iter().zip(out.iter_mut()) {
+                        *w += solid_angle(p, t);
+                    }
+                }
+            } else {
+                stack.push(node.start + 1);
+                stack.push(node.start);
+            }
+        }
+        out.iter_mut().for_each(|w| *w /= 4.0 * PI);
     }
 
     /// The approximate winding number at `q`.

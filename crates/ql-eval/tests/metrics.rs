@@ -199,6 +199,21 @@ fn winding_numbers() {
     // The first-order (dipole) expansion with beta = 2 (Barill et al.): a few hundredths at
     // worst (0.036 measured here), far from the ½ threshold on closed meshes.
     assert!(worst < 0.05, "largest far-field error {worst}");
+    // Block evaluation: a 4×4×4 block of points anywhere gets at least per-point accuracy.
+    let mut block_worst: f64 = 0.0;
+    for b in 0..50 {
+        let corner = Point3::new(rng.next_f64() * 3.0 - 1.5, rng.next_f64() * 3.0 - 1.5, rng.next_f64() * 3.0 - 1.5);
+        let h = 0.01 + 0.002 * f64::from(b);
+        let pts: Vec<Point3<f64>> = (0..64)
+            .map(|i| corner + Vector3::new(f64::from(i % 4), f64::from((i / 4) % 4), f64::from(i / 16)) * h)
+            .collect();
+        let mut w = vec![0.0; pts.len()];
+        fast_half.eval_block(&pts, &mut w);
+        for (p, w) in pts.iter().zip(&w) {
+            block_worst = block_worst.max((w - winding_number_naive(&half, p)).abs());
+        }
+    }
+    assert!(block_worst < 0.05, "largest block far-field error {block_worst}");
 }
 
 /// On a unit-square grid every opposite edge and every edge continuation is parallel.
