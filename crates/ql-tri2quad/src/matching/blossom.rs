@@ -1,7 +1,13 @@
-//! Edmonds' weighted blossom algorithm (the primal-dual method with the O(n³) bookkeeping of
-//! Galil's survey and Van Rantwijk's well-known formulation): stages of alternating-tree search
-//! from every free vertex, blossom shrinking and expansion, and dual adjustments
-//! (δ₁ free-vertex duals, δ₂ S–free edges, δ₃ S–S edges, δ₄ T-blossom duals).
+//! Edmonds' weighted blossom algorithm (the primal-dual method with the bookkeeping of
+//! Galil's survey and Van Rantwijk's well-known formulation): alternating-tree search from
+//! every free vertex, blossom shrinking and expansion, and dual adjustments (δ₁ free-vertex
+//! duals, δ₂ S–free edges, δ₃ S–S edges, δ₄ T-blossom duals).
+//!
+//! Two modes (`Mode`): `Restart`, the textbook O(n·(n + m)) stage structure with a full scan
+//! per dual step, is the reference; `Heap` keeps trees across augmentations and makes every
+//! dual step the next event of a priority queue over lazily updated duals (a vertex's dual is
+//! stored as of the last time its top-level blossom's label changed, plus the label's rate
+//! times the elapsed dual time), the O(n·m·log n) variant.
 //!
 //! Conventions: edge `k` has endpoints `2k` and `2k + 1`; `endpoint[p]` is a vertex and `p ^ 1`
 //! the other end of the same edge. Vertices are `0..n`, blossoms `n..2n`. Duals are in doubled
@@ -28,10 +34,12 @@ pub(crate) enum Mode {
     /// The textbook stage structure: every augmentation ends the stage and all labels are
     /// rebuilt from scratch. O(n·(n + m)) at least; kept as the reference.
     Restart,
-    /// Only the two trees the augmenting path went through are dissolved; every other tree
-    /// keeps its labels and the search goes on with the same duals. The opening, while all
-    /// trees are single free vertices, runs on an event heap (`greedy_opening`).
-    Dissolve,
+    /// The priority-queue variant. Only the two trees the augmenting path went through are
+    /// dissolved (`dissolve`); every other tree keeps its labels and the search goes on with the
+    /// same duals. The opening, while all trees are single free vertices, runs on an event heap
+    /// (`greedy_opening`); after it, duals are lazy and every dual adjustment is the next event
+    /// of one heap (`heap_step`): O(log m) instead of a scan of the labelled vertices.
+    Heap,
 }
 
 struct Solver<'a> {
@@ -64,13 +72,22 @@ struct Solver<'a> {
     tree_root: Vec<u32>,
     /// Top-level blossoms labelled in each tree (by root vertex); may hold stale entries.
     tree_members: Vec<Vec<u32>>,
-    /// Dissolve mode: labelled top-level blossoms (may hold stale entries), with membership flags.
-    active: Vec<u32>,
-    in_active: Vec<bool>,
-    /// Dissolve mode: unlabelled vertices whose best edge was set (may hold stale entries).
-    free_best: Vec<u32>,
-    in_free_best: Vec<bool>,
     scratch: Vec<u32>,
+    /// Lazy duals (all modes; only `Heap` advances `now`). The search has changed duals by
+    /// `now` in total; a top-level blossom's stored vertex and blossom duals are exact as of
+    /// `stamp[b]`, and change since at the rate of its label (S: vertices −1, blossom +1;
+    /// T: the opposite; unlabelled: 0).
+    now: i64,
+    stamp: Vec<i64>,
+    /// Heap mode: `(time, kind, edge or blossom)` events — 2: an S–free edge becomes tight,
+    /// 3: an S–S edge becomes tight, 4: a T-blossom's dual reaches zero. Entries may be stale
+    /// or early; they are checked when they reach the top.
+    events: std::collections::BinaryHeap<std::cmp::Reverse<(i64, u8, u32)>>,
+    /// Heap mode: the time at which the free vertices' dual (the smallest) reaches zero.
+    deadline: i64,
+    /// Heap mode: the key of the one live heap entry of each edge (`0..m`) and blossom
+    /// (`m + b`), `i64::MAX` without one. A later push with a smaller key supersedes it.
+    queued: Vec<i64>,
 }
 
 /// Runs [`solve`] on a thread with a large stack: blossom recursion (augment, expand) can nest
@@ -150,17 +167,74 @@ impl<'a> Solver<'a> {
             mode,
             tree_root: vec![u32::MAX; 2 * n],
             tree_members: vec![Vec::new(); n],
-            active: Vec::new(),
-            in_active: vec![false; 2 * n],
-            free_best: Vec::new(),
-            in_free_best: vec![false; n],
             scratch: Vec::new(),
+            now: 0,
+            stamp: vec![0; 2 * n],
+            events: std::collections::BinaryHeap::new(),
+            deadline: 0,
+            queued: if mode == Mode::Heap { vec![i64::MAX; m + 2 * n] } else { Vec::new() },
+        }
+    }
+
+    /// Heap mode: schedules an event, unless the edge or blossom already has an earlier one
+    /// (entries are never late, so the earliest is the one that matters: it is re-examined when
+    /// it pops).
+    fn schedule(&mut self, time: i64, kind: u8, id: usize) {
+        let slot = if kind == 4 { self.edges.len() + id } else { id };
+        if time < self.queued[slot] {
+            self.queued[slot] = time;
+            self.events.push(std::cmp::Reverse((time, kind, id as u32)));
+        }
+    }
+
+    /// Whether trees persist across augmentations (everything but `Restart`).
+    fn persistent(&self) -> bool {
+        self.mode != Mode::Restart
+    }
+
+    /// The rate at which the vertex duals of a top-level blossom with this label change.
+    fn rate(label: u8) -> i64 {
+        match label & 3 {
+            1 => -1,
+            2 => 1,
+            _ => 0,
+        }
+    }
+
+    /// The current dual of vertex `v`.
+    fn vdual(&self, v: usize) -> i64 {
+        let b = self.inblossom[v] as usize;
+        self.dual[v] + Self::rate(self.label[b]) * (self.now - self.stamp[b])
+    }
+
+    /// The current dual of a top-level blossom `b`.
+    fn bdual(&self, b: usize) -> i64 {
+        self.dual[b] - Self::rate(self.label[b]) * (self.now - self.stamp[b])
+    }
+
+    /// Makes the stored duals of top-level blossom `b` (and its vertices) exact at `now`.
+    /// Called before its label or its place in the hierarchy changes.
+    fn settle(&mut self, b: usize) {
+        let delta = (self.now - self.stamp[b]) * Self::rate(self.label[b]);
+        self.stamp[b] = self.now;
+        if delta == 0 {
+            return;
+        }
+        let mut leaves = std::mem::take(&mut self.scratch);
+        leaves.clear();
+        self.leaves(b as u32, &mut leaves);
+        for &v in &leaves {
+            self.dual[v as usize] += delta;
+        }
+        self.scratch = leaves;
+        if b >= self.n {
+            self.dual[b] -= delta;
         }
     }
 
     fn slack(&self, k: usize) -> i64 {
         let (i, j, w) = self.edges[k];
-        self.dual[i as usize] + self.dual[j as usize] - 2 * w
+        self.vdual(i as usize) + self.vdual(j as usize) - 2 * w
     }
 
     /// The vertices inside blossom (or vertex) `b`, appended to `out`.
@@ -190,6 +264,10 @@ impl<'a> Solver<'a> {
     fn assign_label(&mut self, w: u32, t: u8, p: i64) {
         let b = self.inblossom[w as usize] as usize;
         debug_assert!(self.label[w as usize] == 0 && self.label[b] == 0);
+        self.settle(b);
+        if t == 2 && b >= self.n && self.mode == Mode::Heap {
+            self.schedule(self.now + self.dual[b], 4, b);
+        }
         self.label[w as usize] = t;
         self.label[b] = t;
         self.labelend[w as usize] = p;
@@ -212,12 +290,8 @@ impl<'a> Solver<'a> {
 
     fn join_tree(&mut self, b: usize, root: u32) {
         self.tree_root[b] = root;
-        if self.mode == Mode::Dissolve {
+        if self.persistent() {
             self.tree_members[root as usize].push(b as u32);
-            if !self.in_active[b] {
-                self.in_active[b] = true;
-                self.active.push(b as u32);
-            }
         }
     }
 
@@ -287,6 +361,10 @@ impl<'a> Solver<'a> {
             bw = self.inblossom[ww as usize];
         }
         debug_assert_eq!(self.label[bb as usize], 1);
+        for &c in &path {
+            self.settle(c as usize);
+        }
+        self.stamp[b] = self.now;
         self.label[b] = 1;
         self.labelend[b] = self.labelend[bb as usize];
         self.dual[b] = 0;
@@ -305,6 +383,17 @@ impl<'a> Solver<'a> {
                 self.queue.push(leaf);
             }
             self.inblossom[leaf as usize] = b as u32;
+        }
+        if self.mode == Mode::Heap {
+            // No best-edge bookkeeping: the event heap holds the candidate edges.
+            for &child in &path {
+                self.bestedge[child as usize] = NONE;
+                self.label[child as usize] = 0;
+                self.labelend[child as usize] = NONE;
+            }
+            self.blossomchilds[b] = path;
+            self.blossomendps[b] = endps;
+            return;
         }
         // The least-slack edge from the new blossom to each neighbouring S-blossom.
         for &child in &path {
@@ -336,7 +425,7 @@ impl<'a> Solver<'a> {
             self.bestedge[child as usize] = NONE;
             // A child's own label is meaningless inside the blossom, and must read as 0 should
             // the blossom be expanded as a T-blossom later (in Restart mode the stage reset
-            // guarantees that; in Dissolve mode a blossom can be relabelled within one stage).
+            // guarantees that; in Heap mode a blossom can be relabelled within one stage).
             self.label[child as usize] = 0;
             self.labelend[child as usize] = NONE;
         }
@@ -365,10 +454,12 @@ impl<'a> Solver<'a> {
     /// Expands blossom `b` into its children; in mid-stage (`endstage == false`) a T-blossom's
     /// children on the even path are relabelled.
     fn expand_blossom(&mut self, b: usize, endstage: bool) {
+        self.settle(b);
         let childs = self.blossomchilds[b].clone();
         for &s in &childs {
             let s = s as usize;
             self.blossomparent[s] = NONE;
+            self.stamp[s] = self.now;
             if s < self.n {
                 self.inblossom[s] = s as u32;
             } else if endstage && self.dual[s] == 0 {
@@ -414,6 +505,9 @@ impl<'a> Solver<'a> {
             self.labelend[v] = p;
             self.labelend[bv] = p;
             self.bestedge[bv] = NONE;
+            if bv >= self.n && self.mode == Mode::Heap {
+                self.schedule(self.now + self.dual[bv], 4, bv);
+            }
             let root = self.tree_root[b];
             self.join_tree(bv, root);
             j += jstep;
@@ -435,6 +529,26 @@ impl<'a> Solver<'a> {
                     self.assign_label(v, 2, le);
                 }
                 j += jstep;
+            }
+            if self.mode == Mode::Heap {
+                // Children left unlabelled need the S–free events of their vertices (their S
+                // neighbours will not rescan them).
+                for &c in &childs {
+                    if self.label[c as usize] != 0 {
+                        continue;
+                    }
+                    for v in self.leaves_vec(c) {
+                        for idx in 0..self.neighbend[v as usize].len() {
+                            let p = self.neighbend[v as usize][idx];
+                            let u = self.endpoint[p as usize] as usize;
+                            if self.label[self.inblossom[u] as usize] == 1 {
+                                let k = (p / 2) as usize;
+                                let t = self.now + self.slack(k);
+                                self.schedule(t, 2, k);
+                            }
+                        }
+                    }
+                }
             }
         }
         self.label[b] = 0;
@@ -517,55 +631,6 @@ impl<'a> Solver<'a> {
         }
     }
 
-    /// Whether edge `k` joins two different top-level S-blossoms.
-    fn is_s_to_s(&self, k: usize) -> bool {
-        let (i, j, _) = self.edges[k];
-        let (bi, bj) = (self.inblossom[i as usize] as usize, self.inblossom[j as usize] as usize);
-        bi != bj && self.label[bi] == 1 && self.label[bj] == 1
-    }
-
-    /// Re-derives a free vertex's least-slack edge to an S-vertex if the stored one went stale
-    /// (its S end was dissolved).
-    fn refresh_free_bestedge(&mut self, v: usize) {
-        let k = self.bestedge[v] as usize;
-        let (i, j, _) = self.edges[k];
-        let other = if i as usize == v { j } else { i };
-        if self.label[self.inblossom[other as usize] as usize] == 1 {
-            return;
-        }
-        self.bestedge[v] = NONE;
-        for idx in 0..self.neighbend[v].len() {
-            let p = self.neighbend[v][idx];
-            let w = self.endpoint[p as usize] as usize;
-            if self.label[self.inblossom[w] as usize] == 1 {
-                let k = (p / 2) as usize;
-                if self.bestedge[v] == NONE || self.slack(k) < self.slack(self.bestedge[v] as usize) {
-                    self.bestedge[v] = k as i64;
-                }
-            }
-        }
-    }
-
-    /// Re-derives an S-blossom's least-slack edge to another S-blossom if the stored one went
-    /// stale, from all edges of its vertices.
-    fn refresh_s_bestedge(&mut self, b: usize) {
-        if self.is_s_to_s(self.bestedge[b] as usize) {
-            return;
-        }
-        self.bestedge[b] = NONE;
-        if b >= self.n {
-            self.blossombestedges[b] = None;
-        }
-        for leaf in self.leaves_vec(b as u32) {
-            for idx in 0..self.neighbend[leaf as usize].len() {
-                let k = (self.neighbend[leaf as usize][idx] / 2) as usize;
-                if self.is_s_to_s(k) && (self.bestedge[b] == NONE || self.slack(k) < self.slack(self.bestedge[b] as usize)) {
-                    self.bestedge[b] = k as i64;
-                }
-            }
-        }
-    }
-
     /// Clears the label, tree and best-edge state of a top-level blossom (or vertex).
     fn unlabel(&mut self, b: usize) {
         self.label[b] = 0;
@@ -591,6 +656,7 @@ impl<'a> Solver<'a> {
                     continue;
                 }
                 let was_s = self.label[bu] == 1;
+                self.settle(bu);
                 let leaves = self.leaves_vec(b);
                 for &v in &leaves {
                     self.label[v as usize] = 0;
@@ -741,105 +807,71 @@ impl<'a> Solver<'a> {
         }
         (delta_type, delta_edge, delta_blossom)
     }
-
-    /// The same dual adjustment as [`dual_step_full`](Self::dual_step_full), over the labelled
-    /// top-level blossoms (`active`) and the unlabelled vertices with a best edge (`free_best`)
-    /// only: O(labelled) instead of O(n). Stale best edges left by dissolved trees are
-    /// re-derived before they count.
-    fn dual_step_active(&mut self) -> (u8, i64, i64) {
-        let mut active = std::mem::take(&mut self.active);
-        active.retain(|&b| {
-            let b = b as usize;
-            let live = self.blossomparent[b] == NONE && (b < self.n || self.blossombase[b] >= 0) && self.label[b] != 0;
-            if !live {
-                self.in_active[b] = false;
+    /// The dual adjustment of `Heap` mode: the earliest valid event (ties go to δ₁, as in the
+    /// scans), `now` advanced to it. Stale entries (their edge or blossom changed) are dropped;
+    /// early ones (a rate fell since they were pushed) go back with their true time. An entry is
+    /// never late: whenever a slack starts falling faster, the vertex concerned is rescanned and
+    /// pushes a new entry.
+    fn heap_step(&mut self) -> (u8, i64, i64) {
+        use std::cmp::Reverse;
+        while let Some(&Reverse((key, kind, id))) = self.events.peek() {
+            if key >= self.deadline {
+                break;
             }
-            live
-        });
-        let mut free_best = std::mem::take(&mut self.free_best);
-        // An entry stays while its best edge is set: a vertex inside a T-blossom is skipped for
-        // now but counts again once an expansion leaves it unlabelled.
-        free_best.retain(|&v| {
-            let v = v as usize;
-            let live = self.bestedge[v] != NONE;
-            if !live {
-                self.in_free_best[v] = false;
+            self.events.pop();
+            let id = id as usize;
+            let slot = if kind == 4 { self.edges.len() + id } else { id };
+            if self.queued[slot] != key {
+                continue; // Superseded by an earlier entry.
             }
-            live
-        });
-        let mut leaves = std::mem::take(&mut self.scratch);
-        // δ₁: free vertices are S-roots and hold the smallest dual of all S-vertices.
-        let mut delta = i64::MAX;
-        for &b in &active {
-            if self.label[b as usize] == 1 {
-                leaves.clear();
-                self.leaves(b, &mut leaves);
-                for &v in &leaves {
-                    delta = delta.min(self.dual[v as usize]);
+            self.queued[slot] = i64::MAX;
+            // The event is re-derived from the current labels (the kind it was pushed with may
+            // be out of date).
+            let due = match kind {
+                2 | 3 => {
+                    if self.allowedge[id] {
+                        continue;
+                    }
+                    let (i, j, _) = self.edges[id];
+                    let (bi, bj) = (self.inblossom[i as usize] as usize, self.inblossom[j as usize] as usize);
+                    let (li, lj) = (self.label[bi] & 3, self.label[bj] & 3);
+                    if bi == bj {
+                        continue;
+                    }
+                    let slack = self.slack(id);
+                    match (li, lj) {
+                        (1, 0) | (0, 1) => (self.now + slack, 2),
+                        (1, 1) => (self.now + slack / 2, 3),
+                        _ => continue,
+                    }
                 }
-            }
-        }
-        if delta == i64::MAX {
-            delta = 0; // No S-vertex means no free vertex: the matching is final.
-        }
-        let mut delta_type = 1;
-        let mut delta_edge = NONE;
-        let mut delta_blossom = NONE;
-        for &v in &free_best {
-            let v = v as usize;
-            if self.label[self.inblossom[v] as usize] != 0 {
+                _ => {
+                    let live = self.blossomparent[id] == NONE && self.blossombase[id] >= 0 && self.label[id] == 2;
+                    if !live {
+                        continue;
+                    }
+                    (self.now + self.bdual(id), 4)
+                }
+            };
+            let (time, kind) = due;
+            debug_assert!(time >= key, "a late event: key {key}, due {time}");
+            if time > key {
+                self.schedule(time, kind, id);
                 continue;
             }
-            self.refresh_free_bestedge(v);
-            if self.bestedge[v] != NONE {
-                let d = self.slack(self.bestedge[v] as usize);
-                if d < delta {
-                    delta = d;
-                    delta_type = 2;
-                    delta_edge = self.bestedge[v];
-                }
-            }
+            self.now = key;
+            return match kind {
+                4 => (4, NONE, id as i64),
+                k => (k, id as i64, NONE),
+            };
         }
-        for &b in &active {
-            let b = b as usize;
-            if self.label[b] == 1 && self.bestedge[b] != NONE {
-                self.refresh_s_bestedge(b);
-            }
-            if self.label[b] == 1 && self.bestedge[b] != NONE {
-                let kslack = self.slack(self.bestedge[b] as usize);
-                debug_assert_eq!(kslack % 2, 0, "S–S slack is even with integer weights");
-                if kslack / 2 < delta {
-                    delta = kslack / 2;
-                    delta_type = 3;
-                    delta_edge = self.bestedge[b];
-                }
-            } else if b >= self.n && self.label[b] == 2 && self.dual[b] < delta {
-                delta = self.dual[b];
-                delta_type = 4;
-                delta_blossom = b as i64;
-            }
-        }
-        for &b in &active {
-            let (b, label) = (b as usize, self.label[b as usize]);
-            leaves.clear();
-            self.leaves(b as u32, &mut leaves);
-            let step = if label == 1 { -delta } else { delta };
-            for &v in &leaves {
-                self.dual[v as usize] += step;
-            }
-            if b >= self.n {
-                self.dual[b] -= step;
-            }
-        }
-        self.scratch = leaves;
-        self.active = active;
-        self.free_best = free_best;
-        (delta_type, delta_edge, delta_blossom)
+        self.now = self.deadline;
+        (1, NONE, NONE)
     }
 
     fn run(&mut self) {
         let n = self.n;
-        if self.mode == Mode::Dissolve {
+        if self.persistent() {
             self.greedy_opening();
         }
         loop {
@@ -855,6 +887,11 @@ impl<'a> Solver<'a> {
                 if self.mate[v] == NONE && self.label[self.inblossom[v] as usize] == 0 {
                     self.assign_label(v as u32, 1, NONE);
                 }
+            }
+            if self.mode == Mode::Heap {
+                // Free vertices have always been S, so theirs is the smallest dual and it falls
+                // at rate 1 until the end: δ₁ is a fixed time.
+                self.deadline = (0..n).filter(|&v| self.mate[v] == NONE).map(|v| self.now + self.vdual(v)).min().unwrap_or(self.now);
             }
             let mut augmented = false;
             loop {
@@ -889,7 +926,7 @@ impl<'a> Solver<'a> {
                                     let roots = [self.tree_root[self.inblossom[v as usize] as usize], self.tree_root[self.inblossom[w as usize] as usize]];
                                     self.augment_matching(k);
                                     augmented = true;
-                                    if self.mode == Mode::Dissolve {
+                                    if self.persistent() {
                                         self.dissolve(roots);
                                         augmented = false;
                                     }
@@ -900,6 +937,12 @@ impl<'a> Solver<'a> {
                                 self.label[w as usize] = 2;
                                 self.labelend[w as usize] = i64::from(p ^ 1);
                             }
+                        } else if self.mode == Mode::Heap {
+                            match self.label[bw] {
+                                1 => self.schedule(self.now + kslack / 2, 3, k),
+                                0 => self.schedule(self.now + kslack, 2, k),
+                                _ => {}
+                            }
                         } else if self.label[bw] == 1 {
                             let b = self.inblossom[v as usize] as usize;
                             if self.bestedge[b] == NONE || kslack < self.slack(self.bestedge[b] as usize) {
@@ -909,10 +952,6 @@ impl<'a> Solver<'a> {
                             && (self.bestedge[w as usize] == NONE || kslack < self.slack(self.bestedge[w as usize] as usize))
                         {
                             self.bestedge[w as usize] = k as i64;
-                            if self.mode == Mode::Dissolve && !self.in_free_best[w as usize] {
-                                self.in_free_best[w as usize] = true;
-                                self.free_best.push(w);
-                            }
                         }
                     }
                     if augmented {
@@ -923,8 +962,10 @@ impl<'a> Solver<'a> {
                     break;
                 }
                 // No augmenting path with the current duals: find the largest safe dual change.
-                let (delta_type, delta_edge, delta_blossom) =
-                    if self.mode == Mode::Dissolve { self.dual_step_active() } else { self.dual_step_full() };
+                let (delta_type, delta_edge, delta_blossom) = match self.mode {
+                    Mode::Heap => self.heap_step(),
+                    Mode::Restart => self.dual_step_full(),
+                };
                 match delta_type {
                     1 => break,
                     2 => {
@@ -945,6 +986,12 @@ impl<'a> Solver<'a> {
                 }
             }
             if !augmented {
+                // The duals are final: make every stored value exact.
+                for b in 0..2 * n {
+                    if self.blossomparent[b] == NONE && (b < n || self.blossombase[b] >= 0) {
+                        self.settle(b);
+                    }
+                }
                 break;
             }
             // End of stage: expand S-blossoms whose dual reached zero.

@@ -138,7 +138,7 @@ pub struct Duals {
 /// # Ok::<(), ql_tri2quad::Tri2QuadError>(())
 /// ```
 pub fn max_weight_matching(graph: &Graph) -> (Matching, Duals) {
-    solve(graph, blossom::Mode::Dissolve)
+    solve(graph, blossom::Mode::Heap)
 }
 
 /// The same matching by the textbook stage structure (every augmentation restarts the search
