@@ -97,9 +97,13 @@ pub fn is_convex(points: &[Point3<f64>]) -> bool {
         if cross <= 0.0 {
             return false;
         }
-        total_turn += cross.atan2(e0.0 * e1.0 + e0.1 * e1.1);
+        if len > 4 {
+            total_turn += cross.atan2(e0.0 * e1.0 + e0.1 * e1.1);
+        }
     }
-    (total_turn - std::f64::consts::TAU).abs() < 1e-6
+    // Every turn is in (0, π), so the total is in (0, len·π) and a multiple of 2π: for
+    // triangles and quads it can only be 2π, and the sum need not be computed.
+    len <= 4 || (total_turn - std::f64::consts::TAU).abs() < 1e-6
 }
 
 /// The angle between two unit normals: 0 where the faces are coplanar and consistently

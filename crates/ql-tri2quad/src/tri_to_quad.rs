@@ -6,6 +6,7 @@ use std::time::Instant;
 use ql_mesh::nalgebra::{Point3, Vector3};
 use ql_mesh::verify::{PolygonCheck, Rejection, check_polygon};
 use ql_mesh::{FaceId, HalfEdgeId, HalfEdgeMesh, PolyMesh, VertexId, newell_normal};
+use rayon::prelude::*;
 
 use crate::matching::{Graph, greedy_matching, max_weight_matching, verify_optimal};
 use crate::weights::{principal_direction, q_align, q_angle};
@@ -175,7 +176,7 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
             continue;
         }
         let (u, v) = (he.origin(h), he.destination(h));
-        if nonmanifold.contains(&(u.min(v), u.max(v))) {
+        if !nonmanifold.is_empty() && nonmanifold.contains(&(u.min(v), u.max(v))) {
             continue;
         }
         pairs.push(h);
@@ -185,65 +186,77 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
     let t_weights_start = Instant::now();
     // Unit normal and area of every face, from one Newell normal each.
     let (face_normals, face_areas): (Vec<Vector3<f64>>, Vec<f64>) = (0..mesh.n_faces())
+        .into_par_iter()
         .map(|f| {
             let n = newell_normal(&mesh.face_positions(f));
             let len = n.norm();
             (if len > f64::MIN_POSITIVE { n / len } else { Vector3::zeros() }, 0.5 * len)
         })
         .unzip();
+    // Each candidate is independent: prefiltered and weighted in parallel, collected in
+    // half-edge order (so the result does not depend on the thread count).
+    enum Verdict {
+        Keep(Candidate),
+        Normals,
+        Degenerate,
+        Angle,
+        Convexity,
+        Dihedral,
+    }
+    let verdicts: Vec<Verdict> = pairs
+        .par_iter()
+        .with_min_len(1024)
+        .map_init(
+            || (Vec::new(), Vec::new(), Vec::<FaceId>::with_capacity(16)),
+            |(ring_normals, ring_areas, seen), &h| {
+                let (f0, f1) = (he.face(h).expect("interior"), he.face(he.twin(h)).expect("interior"));
+                let (n0, n1) = (face_normals[f0.idx()], face_normals[f1.idx()]);
+                if n0.dot(&n1) <= 0.0 {
+                    return Verdict::Normals;
+                }
+                // h = u→v in triangle (u, v, w); its twin v→u in triangle (v, u, x). The quad
+                // u, x, v, w keeps both triangles' winding.
+                let (u, v) = (he.origin(h), he.destination(h));
+                let w = he.destination(he.next(h));
+                let x = he.destination(he.next(he.twin(h)));
+                let quad = [u.0, x.0, v.0, w.0];
+                let pts = quad.map(|i| mesh.position(i));
+                match check_polygon(&pts, &config.check) {
+                    Ok(()) => {}
+                    Err(Rejection::Degenerate) => return Verdict::Degenerate,
+                    Err(Rejection::Angle { .. }) => return Verdict::Angle,
+                    Err(Rejection::NotConvex) => return Verdict::Convexity,
+                    Err(Rejection::Dihedral { .. } | Rejection::NonPlanar { .. }) => return Verdict::Dihedral,
+                }
+                let edge_normal = (n0 + n1).normalize();
+                ring_normals.clear();
+                ring_areas.clear();
+                seen.clear();
+                for f in he.vertex_faces(u).chain(he.vertex_faces(v)) {
+                    if !seen.contains(&f) {
+                        seen.push(f);
+                        ring_normals.push(face_normals[f.idx()]);
+                        ring_areas.push(face_areas[f.idx()]);
+                    }
+                }
+                let principal = principal_direction(&edge_normal, ring_normals, ring_areas);
+                let dir = (mesh.position(v.0) - mesh.position(u.0)).normalize();
+                let weight = config.alpha_angle * q_angle(&pts) + config.alpha_align * q_align(&dir, principal);
+                Verdict::Keep(Candidate { t0: f0.0, t1: f1.0, quad, weight })
+            },
+        )
+        .collect();
     let mut rejected = Rejections::default();
     let mut candidates = Vec::with_capacity(pairs.len());
-    let mut ring_normals = Vec::new();
-    let mut ring_areas = Vec::new();
-    let mut seen: Vec<FaceId> = Vec::with_capacity(16);
-    for &h in &pairs {
-        let (f0, f1) = (he.face(h).expect("interior"), he.face(he.twin(h)).expect("interior"));
-        let (n0, n1) = (face_normals[f0.idx()], face_normals[f1.idx()]);
-        if n0.dot(&n1) <= 0.0 {
-            rejected.normals += 1;
-            continue;
+    for v in verdicts {
+        match v {
+            Verdict::Keep(c) => candidates.push(c),
+            Verdict::Normals => rejected.normals += 1,
+            Verdict::Degenerate => rejected.degenerate += 1,
+            Verdict::Angle => rejected.angle += 1,
+            Verdict::Convexity => rejected.convexity += 1,
+            Verdict::Dihedral => rejected.dihedral += 1,
         }
-        // h = u→v in triangle (u, v, w); its twin v→u in triangle (v, u, x). The quad u, x, v, w
-        // keeps both triangles' winding.
-        let (u, v) = (he.origin(h), he.destination(h));
-        let w = he.destination(he.next(h));
-        let x = he.destination(he.next(he.twin(h)));
-        let quad = [u.0, x.0, v.0, w.0];
-        let pts = quad.map(|i| mesh.position(i));
-        match check_polygon(&pts, &config.check) {
-            Ok(()) => {}
-            Err(Rejection::Degenerate) => {
-                rejected.degenerate += 1;
-                continue;
-            }
-            Err(Rejection::Angle { .. }) => {
-                rejected.angle += 1;
-                continue;
-            }
-            Err(Rejection::NotConvex) => {
-                rejected.convexity += 1;
-                continue;
-            }
-            Err(Rejection::Dihedral { .. } | Rejection::NonPlanar { .. }) => {
-                rejected.dihedral += 1;
-                continue;
-            }
-        }
-        let edge_normal = (n0 + n1).normalize();
-        ring_normals.clear();
-        ring_areas.clear();
-        seen.clear();
-        for f in he.vertex_faces(u).chain(he.vertex_faces(v)) {
-            if !seen.contains(&f) {
-                seen.push(f);
-                ring_normals.push(face_normals[f.idx()]);
-                ring_areas.push(face_areas[f.idx()]);
-            }
-        }
-        let principal = principal_direction(&edge_normal, &ring_normals, &ring_areas);
-        let dir = (mesh.position(v.0) - mesh.position(u.0)).normalize();
-        let weight = config.alpha_angle * q_angle(&pts) + config.alpha_align * q_align(&dir, principal);
-        candidates.push(Candidate { t0: f0.0, t1: f1.0, quad, weight });
     }
     let t_weights = t_weights_start.elapsed().as_secs_f64();
 

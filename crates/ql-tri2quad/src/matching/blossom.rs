@@ -47,7 +47,10 @@ struct Solver<'a> {
     edges: &'a [Edge],
     endpoint: Vec<u32>,
     /// For each vertex, the remote endpoints of its edges.
-    neighbend: Vec<Vec<u32>>,
+    neighbend: Vec<u32>,
+    /// `neighbend[nb_start[v]..nb_start[v + 1]]` are the remote endpoints of `v`'s edges, in
+    /// edge order (one flat array: no allocation per vertex).
+    nb_start: Vec<u32>,
     /// `mate[v]`: the remote endpoint of v's matched edge, or NONE.
     mate: Vec<i64>,
     /// 0 free, 1 S, 2 T; bit 4 marks blossoms during `scan_blossom`.
@@ -82,12 +85,73 @@ struct Solver<'a> {
     /// Heap mode: `(time, kind, edge or blossom)` events — 2: an S–free edge becomes tight,
     /// 3: an S–S edge becomes tight, 4: a T-blossom's dual reaches zero. Entries may be stale
     /// or early; they are checked when they reach the top.
-    events: std::collections::BinaryHeap<std::cmp::Reverse<(i64, u8, u32)>>,
+    events: RadixQueue,
     /// Heap mode: the time at which the free vertices' dual (the smallest) reaches zero.
     deadline: i64,
     /// Heap mode: the key of the one live heap entry of each edge (`0..m`) and blossom
     /// (`m + b`), `i64::MAX` without one. A later push with a smaller key supersedes it.
     queued: Vec<i64>,
+}
+
+/// A monotone priority queue (a radix heap, Ahuja, Mehlhorn, Orlin and Tarjan 1990) of
+/// `(time, kind, id)` events. Times popped never decrease and every pushed time is at least the
+/// last popped (or peeked) one — true of the blossom algorithm's event times — so entries can
+/// be bucketed by the highest bit in which they differ from the last minimum: O(1) pushes,
+/// O(log range) amortised pops, no sift-down through a large binary heap. Ties pop in reverse
+/// push order, deterministically.
+#[derive(Debug)]
+struct RadixQueue {
+    last: u64,
+    buckets: Vec<Vec<(u64, u32, u8)>>,
+    len: usize,
+}
+
+impl Default for RadixQueue {
+    fn default() -> Self {
+        Self { last: 0, buckets: vec![Vec::new(); 65], len: 0 }
+    }
+}
+
+impl RadixQueue {
+    fn bucket(last: u64, key: u64) -> usize {
+        if key == last { 0 } else { 64 - (key ^ last).leading_zeros() as usize }
+    }
+
+    fn push(&mut self, time: i64, kind: u8, id: u32) {
+        let key = time as u64;
+        debug_assert!(time >= 0 && key >= self.last, "a radix queue key below the last minimum");
+        self.buckets[Self::bucket(self.last, key)].push((key, id, kind));
+        self.len += 1;
+    }
+
+    /// The smallest time, moving the entries with it into bucket 0.
+    fn min_key(&mut self) -> Option<i64> {
+        if self.len == 0 {
+            return None;
+        }
+        if self.buckets[0].is_empty() {
+            let i = (1..65).find(|&i| !self.buckets[i].is_empty()).expect("a non-empty bucket");
+            let items = std::mem::take(&mut self.buckets[i]);
+            self.last = items.iter().map(|e| e.0).min().expect("non-empty");
+            for e in &items {
+                self.buckets[Self::bucket(self.last, e.0)].push(*e);
+            }
+            // Keep the allocation for reuse.
+            let mut items = items;
+            items.clear();
+            if self.buckets[i].is_empty() {
+                self.buckets[i] = items;
+            }
+        }
+        Some(self.last as i64)
+    }
+
+    fn pop(&mut self) -> Option<(i64, u8, u32)> {
+        self.min_key()?;
+        let (key, id, kind) = self.buckets[0].pop().expect("min_key filled bucket 0");
+        self.len -= 1;
+        Some((key as i64, kind, id))
+    }
 }
 
 /// Runs [`solve`] on a thread with a large stack: blossom recursion (augment, expand) can nest
@@ -131,12 +195,23 @@ impl<'a> Solver<'a> {
     fn new(n: usize, edges: &'a [Edge], mode: Mode) -> Self {
         let m = edges.len();
         let mut endpoint = Vec::with_capacity(2 * m);
-        let mut neighbend = vec![Vec::new(); n];
-        for (k, &(i, j, _)) in edges.iter().enumerate() {
+        let mut nb_start = vec![0u32; n + 1];
+        for &(i, j, _) in edges {
             endpoint.push(i);
             endpoint.push(j);
-            neighbend[i as usize].push(2 * k as u32 + 1);
-            neighbend[j as usize].push(2 * k as u32);
+            nb_start[i as usize + 1] += 1;
+            nb_start[j as usize + 1] += 1;
+        }
+        for v in 0..n {
+            nb_start[v + 1] += nb_start[v];
+        }
+        let mut fill: Vec<u32> = nb_start[..n].to_vec();
+        let mut neighbend = vec![0u32; 2 * m];
+        for (k, &(i, j, _)) in edges.iter().enumerate() {
+            neighbend[fill[i as usize] as usize] = 2 * k as u32 + 1;
+            fill[i as usize] += 1;
+            neighbend[fill[j as usize] as usize] = 2 * k as u32;
+            fill[j as usize] += 1;
         }
         let max_weight = edges.iter().map(|e| e.2).max().unwrap_or(0).max(0);
         let mut blossombase: Vec<i64> = (0..n as i64).collect();
@@ -148,6 +223,7 @@ impl<'a> Solver<'a> {
             edges,
             endpoint,
             neighbend,
+            nb_start,
             mate: vec![NONE; n],
             label: vec![0; 2 * n],
             labelend: vec![NONE; 2 * n],
@@ -170,7 +246,7 @@ impl<'a> Solver<'a> {
             scratch: Vec::new(),
             now: 0,
             stamp: vec![0; 2 * n],
-            events: std::collections::BinaryHeap::new(),
+            events: RadixQueue::default(),
             deadline: 0,
             queued: if mode == Mode::Heap { vec![i64::MAX; m + 2 * n] } else { Vec::new() },
         }
@@ -183,8 +259,13 @@ impl<'a> Solver<'a> {
         let slot = if kind == 4 { self.edges.len() + id } else { id };
         if time < self.queued[slot] {
             self.queued[slot] = time;
-            self.events.push(std::cmp::Reverse((time, kind, id as u32)));
+            self.events.push(time, kind, id as u32);
         }
+    }
+
+    /// The index range of `v`'s remote endpoints in `neighbend`.
+    fn nbrange(&self, v: usize) -> std::ops::Range<usize> {
+        self.nb_start[v] as usize..self.nb_start[v + 1] as usize
     }
 
     /// Whether trees persist across augmentations (everything but `Restart`).
@@ -402,7 +483,7 @@ impl<'a> Solver<'a> {
                 None => self
                     .leaves_vec(child)
                     .iter()
-                    .map(|&leaf| self.neighbend[leaf as usize].iter().map(|&p| p / 2).collect())
+                    .map(|&leaf| self.neighbend[self.nbrange(leaf as usize)].iter().map(|&p| p / 2).collect())
                     .collect(),
             };
             for list in lists {
@@ -538,8 +619,8 @@ impl<'a> Solver<'a> {
                         continue;
                     }
                     for v in self.leaves_vec(c) {
-                        for idx in 0..self.neighbend[v as usize].len() {
-                            let p = self.neighbend[v as usize][idx];
+                        for idx in self.nbrange(v as usize) {
+                            let p = self.neighbend[idx];
                             let u = self.endpoint[p as usize] as usize;
                             if self.label[self.inblossom[u] as usize] == 1 {
                                 let k = (p / 2) as usize;
@@ -675,8 +756,8 @@ impl<'a> Solver<'a> {
             self.unlabel(self.inblossom[v as usize] as usize);
         }
         for &v in &region {
-            for idx in 0..self.neighbend[v as usize].len() {
-                let p = self.neighbend[v as usize][idx];
+            for idx in self.nbrange(v as usize) {
+                let p = self.neighbend[idx];
                 self.allowedge[(p / 2) as usize] = false;
                 let w = self.endpoint[p as usize] as usize;
                 let bw = self.inblossom[w] as usize;
@@ -707,11 +788,24 @@ impl<'a> Solver<'a> {
         use std::cmp::Reverse;
         use std::collections::BinaryHeap;
         let w_max = self.dual[0];
-        // (key, 0 = S–S edge | 1 = S–matched edge, edge index).
-        let mut heap: BinaryHeap<Reverse<(i64, u8, u32)>> =
-            self.edges.iter().enumerate().map(|(k, e)| Reverse((w_max - e.2, 0, k as u32))).collect();
+        // Events `(key, 0 = S–S edge | 1 = S–matched edge, edge index)` in increasing order:
+        // the S–S keys are fixed, so they come from one sorted array; S–matched events arise as
+        // edges are matched and go through a heap. The two streams merge by the same tuple order
+        // one heap over both would pop.
+        let mut fixed: Vec<(i64, u32)> = self.edges.iter().enumerate().map(|(k, e)| (w_max - e.2, k as u32)).collect();
+        fixed.sort_unstable();
+        let mut next = 0;
+        let mut heap: BinaryHeap<Reverse<(i64, u32)>> = BinaryHeap::new();
         let mut now = 0;
-        while let Some(&Reverse((key, kind, k))) = heap.peek() {
+        loop {
+            let a = fixed.get(next).map(|&(key, k)| (key, 0u8, k));
+            let b = heap.peek().map(|&Reverse((key, k))| (key, 1u8, k));
+            let Some((key, kind, k)) = (match (a, b) {
+                (Some(x), Some(y)) => Some(x.min(y)),
+                (x, y) => x.or(y),
+            }) else {
+                break;
+            };
             if key > w_max {
                 break;
             }
@@ -724,7 +818,7 @@ impl<'a> Solver<'a> {
                 heap.pop();
                 continue;
             }
-            heap.pop();
+            next += 1;
             if !(fu && fv) {
                 continue;
             }
@@ -734,12 +828,12 @@ impl<'a> Solver<'a> {
             self.dual[u as usize] = w;
             self.dual[v as usize] = w;
             for end in [u, v] {
-                for idx in 0..self.neighbend[end as usize].len() {
-                    let p = self.neighbend[end as usize][idx];
+                for idx in self.nbrange(end as usize) {
+                    let p = self.neighbend[idx];
                     let x = self.endpoint[p as usize];
                     if self.mate[x as usize] == NONE {
                         let (_, _, wx) = self.edges[(p / 2) as usize];
-                        heap.push(Reverse((w_max + w - 2 * wx, 1, p / 2)));
+                        heap.push(Reverse((w_max + w - 2 * wx, p / 2)));
                     }
                 }
             }
@@ -813,12 +907,11 @@ impl<'a> Solver<'a> {
     /// never late: whenever a slack starts falling faster, the vertex concerned is rescanned and
     /// pushes a new entry.
     fn heap_step(&mut self) -> (u8, i64, i64) {
-        use std::cmp::Reverse;
-        while let Some(&Reverse((key, kind, id))) = self.events.peek() {
+        while let Some(key) = self.events.min_key() {
             if key >= self.deadline {
                 break;
             }
-            self.events.pop();
+            let (key, kind, id) = self.events.pop().expect("min_key found an entry");
             let id = id as usize;
             let slot = if kind == 4 { self.edges.len() + id } else { id };
             if self.queued[slot] != key {
@@ -900,8 +993,8 @@ impl<'a> Solver<'a> {
                     if self.label[self.inblossom[v as usize] as usize] != 1 {
                         continue;
                     }
-                    for idx in 0..self.neighbend[v as usize].len() {
-                        let p = self.neighbend[v as usize][idx];
+                    for idx in self.nbrange(v as usize) {
+                        let p = self.neighbend[idx];
                         let k = (p / 2) as usize;
                         let w = self.endpoint[p as usize];
                         if self.inblossom[v as usize] == self.inblossom[w as usize] {
@@ -1000,6 +1093,44 @@ impl<'a> Solver<'a> {
                     self.expand_blossom(b, true);
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::RadixQueue;
+    use std::cmp::Reverse;
+    use std::collections::BinaryHeap;
+
+    /// The radix queue pops the same keys as a binary heap on monotone push/pop sequences.
+    #[test]
+    fn radix_queue_matches_a_binary_heap() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for _ in 0..20 {
+            let (mut q, mut h) = (RadixQueue::default(), BinaryHeap::new());
+            let mut now = 0i64;
+            for step in 0..5000u32 {
+                if next() % 3 != 0 {
+                    let key = now + (next() % 1000) as i64 * if next() % 4 == 0 { 1_000_000 } else { 1 };
+                    q.push(key, 2, step);
+                    h.push(Reverse(key));
+                } else if let Some(Reverse(want)) = h.pop() {
+                    let (got, _, _) = q.pop().unwrap();
+                    assert_eq!(got, want);
+                    now = got;
+                }
+            }
+            while let Some(Reverse(want)) = h.pop() {
+                assert_eq!(q.pop().unwrap().0, want);
+            }
+            assert!(q.pop().is_none() && q.min_key().is_none());
         }
     }
 }

@@ -176,15 +176,15 @@ fn solve(graph: &Graph, mode: blossom::Mode) -> (Matching, Duals) {
 
 /// The weight of a mate array: for each matched pair, its heaviest edge.
 pub(crate) fn matching_weight(graph: &Graph, mate: &[Option<u32>]) -> i64 {
-    let mut best: std::collections::HashMap<(u32, u32), i64> = std::collections::HashMap::new();
+    // A matched pair is named by its smaller vertex.
+    let mut best = vec![i64::MIN; mate.len()];
     for &(u, v, w) in &graph.edges {
         if mate[u as usize] == Some(v) {
-            let key = (u.min(v), u.max(v));
-            let e = best.entry(key).or_insert(w);
-            *e = (*e).max(w);
+            let slot = &mut best[u.min(v) as usize];
+            *slot = (*slot).max(w);
         }
     }
-    best.values().sum()
+    best.into_iter().filter(|&w| w != i64::MIN).sum()
 }
 
 /// A connected component: its vertices (ascending) and its edges in local indices.
