@@ -3,16 +3,10 @@
 //! w/o geometry, w/o centroid and both checks: recon_sec, recon_rate, CD, HD — plus the
 //! criterion throughput figures.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
-use crate::bench::{build_quadlink, machine, quadlink, root, target_dir, update_section};
+use crate::bench::{build_quadlink, criterion_medians, json_number, machine, quadlink, target_dir, update_section};
 
-/// A number from a flat JSON object.
-fn field(json: &str, key: &str) -> Option<f64> {
-    let needle = format!("\"{key}\":");
-    let i = json.find(&needle)?;
-    json[i + needle.len()..].trim_start().split([',', '\n', '}']).next()?.trim().parse().ok()
-}
 
 /// The two sets: (name, arities, meshes as `quadlink` generator arguments).
 fn sets() -> Vec<(&'static str, &'static str, Vec<Vec<String>>)> {
@@ -46,38 +40,6 @@ fn sets() -> Vec<(&'static str, &'static str, Vec<Vec<String>>)> {
     ]
 }
 
-/// Criterion medians of the `assembly` bench, by name.
-fn criterion() -> Result<Vec<(String, f64)>> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let out = std::process::Command::new(cargo)
-        .args(["bench", "-p", "ql-benches", "--bench", "assembly"])
-        .current_dir(root())
-        .output()
-        .context("running the criterion assembly bench")?;
-    anyhow::ensure!(out.status.success(), "cargo bench failed: {}", String::from_utf8_lossy(&out.stderr));
-    let text = String::from_utf8_lossy(&out.stdout);
-    let mut rows = Vec::new();
-    let mut name = String::new();
-    for line in text.lines() {
-        let t = line.trim();
-        if let Some(rest) = t.strip_prefix("assembly/") {
-            name = rest.split_whitespace().next().unwrap_or("").to_string();
-        }
-        if let Some(rest) = t.split("time:").nth(1) {
-            let v: Vec<&str> = rest.trim().trim_start_matches('[').split_whitespace().collect();
-            if !name.is_empty() && v.len() >= 4 {
-                let scale = match v[3] {
-                    "s" => 1.0,
-                    "ms" => 1e-3,
-                    "µs" | "us" => 1e-6,
-                    _ => 1e-9,
-                };
-                rows.push((std::mem::take(&mut name), v[2].parse::<f64>()? * scale));
-            }
-        }
-    }
-    Ok(rows)
-}
 
 pub fn run(args: &[&str]) -> Result<()> {
     anyhow::ensure!(args.is_empty(), "usage: cargo xtask bench assembly");
@@ -117,7 +79,7 @@ pub fn run(args: &[&str]) -> Result<()> {
                     // [-1, 1]^3 frame (100k samples, the paper's protocol). Missing faces show.
                     quadlink(&bin, &["eval", out.as_str(), "--gt", file.as_str(), "--iou-res", "32", "--json", eval.as_str()])?;
                     let e = std::fs::read_to_string(&eval)?;
-                    for (i, v) in [field(&r, "seconds"), field(&r, "recon_rate"), field(&r, "face_accuracy"), field(&e, "cd"), field(&e, "hd")].into_iter().enumerate() {
+                    for (i, v) in [json_number(&r, "seconds"), json_number(&r, "recon_rate"), json_number(&r, "face_accuracy"), json_number(&e, "cd"), json_number(&e, "hd")].into_iter().enumerate() {
                         sums[i] += v.unwrap_or(f64::NAN);
                     }
                 }
@@ -134,7 +96,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             }
         }
     }
-    let times = criterion()?;
+    let times = criterion_medians("assembly")?;
     let time = |name: &str| times.iter().find(|(n, _)| n == name).map_or("–".to_string(), |(_, t)| format!("{:.1} ms", t * 1e3));
     table += &format!(
         "\nMeans over each set (generators: two boxes, torus, cylinder, cone, lathe, extrusion, grid; Goldberg: GP(1,1) … GP(6,3), hexagon-first). \

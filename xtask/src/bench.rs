@@ -97,3 +97,46 @@ pub(crate) fn update_section(name: &str, body: &str) -> Result<()> {
     println!("updated {}", path.display());
     Ok(())
 }
+
+/// A number from a flat JSON object (`"key": value`), the first occurrence.
+pub(crate) fn json_number(json: &str, key: &str) -> Option<f64> {
+    let needle = format!("\"{key}\":");
+    let i = json.find(&needle)?;
+    json[i + needle.len()..].trim_start().split([',', '\n', '}']).next()?.trim().parse().ok()
+}
+
+/// Runs `cargo bench -p ql-benches --bench NAME` and returns each benchmark of group `NAME`
+/// with its median time in seconds (the middle figure of criterion's `time: [lo mid hi]`; the
+/// first after each name, as a "change:" block follows with lines alike).
+pub(crate) fn criterion_medians(name: &str) -> Result<Vec<(String, f64)>> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .args(["bench", "-p", "ql-benches", "--bench", name])
+        .current_dir(root())
+        .output()
+        .with_context(|| format!("running the criterion {name} bench"))?;
+    anyhow::ensure!(out.status.success(), "cargo bench failed: {}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let prefix = format!("{name}/");
+    let mut rows = Vec::new();
+    let mut bench = String::new();
+    for line in text.lines() {
+        let t = line.trim();
+        if let Some(rest) = t.strip_prefix(&prefix) {
+            bench = rest.split_whitespace().next().unwrap_or("").to_string();
+        }
+        if let Some(rest) = t.split("time:").nth(1) {
+            let v: Vec<&str> = rest.trim().trim_start_matches('[').split_whitespace().collect();
+            if !bench.is_empty() && v.len() >= 4 {
+                let scale = match v[3] {
+                    "s" => 1.0,
+                    "ms" => 1e-3,
+                    "µs" | "us" => 1e-6,
+                    _ => 1e-9,
+                };
+                rows.push((std::mem::take(&mut bench), v[2].parse::<f64>()? * scale));
+            }
+        }
+    }
+    Ok(rows)
+}

@@ -2,9 +2,9 @@
 //! side, IoU at 128³ on 10k-face meshes, EFR on a 10k-face mesh) and, where Python is
 //! available, trimesh + SciPy on the same sample sets and grid.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
-use crate::bench::{build_quadlink, machine, quadlink, root, target_dir, update_section};
+use crate::bench::{build_quadlink, criterion_medians, json_number, machine, quadlink, root, target_dir, update_section};
 
 /// A virtual environment with numpy, SciPy, trimesh and rtree under the target folder.
 fn python_env() -> Result<std::path::PathBuf> {
@@ -27,49 +27,7 @@ fn python_env() -> Result<std::path::PathBuf> {
 /// with ql-eval on the same grid.
 const PY_IOU_RES: usize = 32;
 
-/// A number from a flat JSON object, as text.
-fn field(json: &str, key: &str) -> Option<f64> {
-    let needle = format!("\"{key}\":");
-    let i = json.find(&needle)?;
-    json[i + needle.len()..].trim_start().split([',', '\n', '}']).next()?.trim().parse().ok()
-}
 
-/// Median times of the criterion `eval` benches, in seconds, by bench name.
-fn criterion() -> Result<Vec<(String, f64)>> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let out = std::process::Command::new(cargo)
-        .args(["bench", "-p", "ql-benches", "--bench", "eval"])
-        .current_dir(root())
-        .output()
-        .context("running the criterion eval bench")?;
-    anyhow::ensure!(out.status.success(), "cargo bench failed: {}", String::from_utf8_lossy(&out.stderr));
-    let text = String::from_utf8_lossy(&out.stdout);
-    let mut rows: Vec<(String, f64)> = Vec::new();
-    let mut name = String::new();
-    for line in text.lines() {
-        let t = line.trim();
-        if let Some(rest) = t.strip_prefix("eval/") {
-            name = rest.split_whitespace().next().unwrap_or("").to_string();
-        }
-        // `time: [lo unit mid unit hi unit]`; the first after each name is the measurement.
-        if let Some(rest) = t.split("time:").nth(1) {
-            if name.is_empty() {
-                continue;
-            }
-            let v: Vec<&str> = rest.trim().trim_start_matches('[').split_whitespace().collect();
-            if v.len() >= 4 {
-                let scale = match v[3] {
-                    "s" => 1.0,
-                    "ms" => 1e-3,
-                    "µs" | "us" => 1e-6,
-                    _ => 1e-9,
-                };
-                rows.push((std::mem::take(&mut name), v[2].parse::<f64>()? * scale));
-            }
-        }
-    }
-    Ok(rows)
-}
 
 pub fn run(args: &[&str]) -> Result<()> {
     let with_python = match args {
@@ -89,15 +47,15 @@ pub fn run(args: &[&str]) -> Result<()> {
     quadlink(&bin, &["sample", &path("gt.obj"), "-n", "100000", "--seed", "0", "-o", &path("b.ply")])?;
     quadlink(&bin, &["eval", &path("pred.obj"), "--gt", &path("gt.obj"), "--normalize", "none", "--json", &path("ours.json")])?;
     let ours = std::fs::read_to_string(path("ours.json"))?;
-    let (cd, hd, iou) = (field(&ours, "cd"), field(&ours, "hd"), field(&ours, "iou"));
+    let (cd, hd, iou) = (json_number(&ours, "cd"), json_number(&ours, "hd"), json_number(&ours, "iou"));
     let res = PY_IOU_RES.to_string();
     quadlink(&bin, &["eval", &path("pred.obj"), "--gt", &path("gt.obj"), "--normalize", "none", "--iou-res", &res, "--samples", "1000", "--json", &path("ours32.json")])?;
     let ours32 = std::fs::read_to_string(path("ours32.json"))?;
     // The time per metric is under "seconds" (the first "iou" key after it).
-    let iou32_seconds = ours32.split("\"seconds\"").nth(1).and_then(|s| field(s, "iou"));
-    let iou32 = field(&ours32, "iou");
+    let iou32_seconds = ours32.split("\"seconds\"").nth(1).and_then(|s| json_number(s, "iou"));
+    let iou32 = json_number(&ours32, "iou");
 
-    let times = criterion()?;
+    let times = criterion_medians("eval")?;
     let time = |name: &str| times.iter().find(|(n, _)| n == name).map(|(_, t)| *t);
     let py = if with_python {
         let python = python_env()?;
@@ -111,7 +69,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     } else {
         None
     };
-    let pyf = |k: &str| py.as_deref().and_then(|j| field(j, k));
+    let pyf = |k: &str| py.as_deref().and_then(|j| json_number(j, k));
     let fmt_s = |t: Option<f64>| t.map_or("–".to_string(), |t| if t < 1.0 { format!("{:.1} ms", t * 1e3) } else { format!("{t:.2} s") });
     let ratio = |ours: Option<f64>, theirs: Option<f64>| match (ours, theirs) {
         (Some(a), Some(b)) => format!("{:.1}×", b / a),

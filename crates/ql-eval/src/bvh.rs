@@ -93,7 +93,8 @@ pub fn point_triangle_dist2(p: &Point3<f64>, [a, b, c]: &[Point3<f64>; 3]) -> f6
     (ap - ab * v - ac * w).norm_squared()
 }
 
-fn segment_dist2(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+/// Squared distance from `p` to the segment `ab`.
+pub(crate) fn segment_dist2(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
     let ab = b - a;
     let len2 = ab.norm_squared();
     let t = if len2 > 0.0 {

@@ -345,14 +345,7 @@ fn tangents(samples: &[Point3<f64>], closed: bool) -> Vec<Vector3<f64>> {
 }
 
 fn point_segment_dist(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
-    let ab = b - a;
-    let len2 = ab.norm_squared();
-    let t = if len2 > 0.0 {
-        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (p - (a + ab * t)).norm()
+    crate::bvh::segment_dist2(p, a, b).sqrt()
 }
 
 /// Curve distance of the module doc between a feature line and a chain.

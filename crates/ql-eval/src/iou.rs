@@ -347,6 +347,15 @@ fn count(grid: &Grid, inside: impl Fn(&Point3<f64>) -> (bool, bool) + Sync) -> V
     }
 }
 
+/// Checks the inputs and lays out the grid; `Err` holds the answer for a flat union box.
+fn prepare(pred: &PolyMesh, gt: &PolyMesh, config: &IouConfig) -> Result<Result<Grid, VolumeIou>, EvalError> {
+    check(config)?;
+    check_finite(pred, Which::Pred)?;
+    check_finite(gt, Which::Gt)?;
+    let grid = Grid::new(pred, gt, config.resolution)?;
+    Ok(if grid.is_flat() { Err(grid.empty()) } else { Ok(grid) })
+}
+
 /// Volumetric IoU of two meshes by fast winding numbers (per region on closed meshes, see the
 /// module doc).
 ///
@@ -369,13 +378,10 @@ pub fn volume_iou(
     gt: &PolyMesh,
     config: &IouConfig,
 ) -> Result<VolumeIou, EvalError> {
-    check(config)?;
-    check_finite(pred, Which::Pred)?;
-    check_finite(gt, Which::Gt)?;
-    let grid = Grid::new(pred, gt, config.resolution)?;
-    if grid.is_flat() {
-        return Ok(grid.empty());
-    }
+    let grid = match prepare(pred, gt, config)? {
+        Ok(grid) => grid,
+        Err(empty) => return Ok(empty),
+    };
     let wa = WindingNumber::new(triangles(pred, Which::Pred)?, config.beta);
     let wb = WindingNumber::new(triangles(gt, Which::Gt)?, config.beta);
     let t = config.threshold;
@@ -394,13 +400,10 @@ pub fn volume_iou_naive(
     gt: &PolyMesh,
     config: &IouConfig,
 ) -> Result<VolumeIou, EvalError> {
-    check(config)?;
-    check_finite(pred, Which::Pred)?;
-    check_finite(gt, Which::Gt)?;
-    let grid = Grid::new(pred, gt, config.resolution)?;
-    if grid.is_flat() {
-        return Ok(grid.empty());
-    }
+    let grid = match prepare(pred, gt, config)? {
+        Ok(grid) => grid,
+        Err(empty) => return Ok(empty),
+    };
     let (ta, tb) = (triangles(pred, Which::Pred)?, triangles(gt, Which::Gt)?);
     let t = config.threshold;
     Ok(count(&grid, |p| {
