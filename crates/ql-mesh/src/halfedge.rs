@@ -74,7 +74,14 @@ handle!(
 
 /// A half-edge view of a polygon mesh, with typed handles and circulators.
 ///
-/// See the [module docs](self) for the storage layout and the non-manifold policy.
+/// Half-edges are stored in pairs (`twin(h) = h ^ 1`); boundary half-edges form loops of their
+/// own, so `next` and `prev` are defined everywhere. Building never fails: for every edge, the
+/// first face side is paired with the first later side running the opposite way, and every side
+/// left over (a third face, or a second one running the same way) gets a boundary twin. Such
+/// edges are reported by [`nonmanifold_edges`](Self::nonmanifold_edges) and
+/// [`orientation_conflicts`](Self::orientation_conflicts); vertices whose faces form more than
+/// one fan by [`nonmanifold_vertices`](Self::nonmanifold_vertices) (circulators around them
+/// visit the fan of their representative half-edge only).
 ///
 /// # Example
 ///
