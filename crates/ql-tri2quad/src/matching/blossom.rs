@@ -232,13 +232,15 @@ impl<'a> Solver<'a> {
             blossomchilds: vec![Vec::new(); 2 * n],
             blossombase,
             blossomendps: vec![Vec::new(); 2 * n],
-            bestedge: vec![NONE; 2 * n],
-            blossombestedges: vec![None; 2 * n],
+            // Best edges and their scratch exist in Restart mode only (Heap mode keeps events).
+            bestedge: if mode == Mode::Restart { vec![NONE; 2 * n] } else { Vec::new() },
+            // Only Restart mode keeps per-blossom best-edge lists.
+            blossombestedges: if mode == Mode::Restart { vec![None; 2 * n] } else { Vec::new() },
             unusedblossoms: (n as u32..2 * n as u32).rev().collect(),
             dual,
             allowedge: vec![false; m],
             queue: Vec::new(),
-            bestedgeto: vec![NONE; 2 * n],
+            bestedgeto: if mode == Mode::Restart { vec![NONE; 2 * n] } else { Vec::new() },
             touched: Vec::new(),
             mode,
             tree_root: vec![u32::MAX; 2 * n],
@@ -260,6 +262,13 @@ impl<'a> Solver<'a> {
         if time < self.queued[slot] {
             self.queued[slot] = time;
             self.events.push(time, kind, id as u32);
+        }
+    }
+
+    /// Forgets the best edge of `x` (Restart mode; Heap mode keeps none).
+    fn clear_bestedge(&mut self, x: usize) {
+        if let Some(e) = self.bestedge.get_mut(x) {
+            *e = NONE;
         }
     }
 
@@ -353,8 +362,8 @@ impl<'a> Solver<'a> {
         self.label[b] = t;
         self.labelend[w as usize] = p;
         self.labelend[b] = p;
-        self.bestedge[w as usize] = NONE;
-        self.bestedge[b] = NONE;
+        self.clear_bestedge(w as usize);
+        self.clear_bestedge(b);
         let root = if p == NONE { w } else { self.tree_root[self.inblossom[self.endpoint[p as usize] as usize] as usize] };
         self.join_tree(b, root);
         if t == 1 {
@@ -468,7 +477,7 @@ impl<'a> Solver<'a> {
         if self.mode == Mode::Heap {
             // No best-edge bookkeeping: the event heap holds the candidate edges.
             for &child in &path {
-                self.bestedge[child as usize] = NONE;
+                self.clear_bestedge(child as usize);
                 self.label[child as usize] = 0;
                 self.labelend[child as usize] = NONE;
             }
@@ -503,7 +512,7 @@ impl<'a> Solver<'a> {
                     }
                 }
             }
-            self.bestedge[child as usize] = NONE;
+            self.clear_bestedge(child as usize);
             // A child's own label is meaningless inside the blossom, and must read as 0 should
             // the blossom be expanded as a T-blossom later (in Restart mode the stage reset
             // guarantees that; in Heap mode a blossom can be relabelled within one stage).
@@ -520,7 +529,7 @@ impl<'a> Solver<'a> {
         self.touched.clear();
         // Deterministic order: by edge index.
         best_list.sort_unstable();
-        self.bestedge[b] = NONE;
+        self.clear_bestedge(b);
         for &k in &best_list {
             let cur = self.bestedge[b];
             if cur == NONE || self.slack(k as usize) < self.slack(cur as usize) {
@@ -585,7 +594,7 @@ impl<'a> Solver<'a> {
             self.label[bv] = 2;
             self.labelend[v] = p;
             self.labelend[bv] = p;
-            self.bestedge[bv] = NONE;
+            self.clear_bestedge(bv);
             if bv >= self.n && self.mode == Mode::Heap {
                 self.schedule(self.now + self.dual[bv], 4, bv);
             }
@@ -637,8 +646,10 @@ impl<'a> Solver<'a> {
         self.blossomchilds[b].clear();
         self.blossomendps[b].clear();
         self.blossombase[b] = NONE;
-        self.blossombestedges[b] = None;
-        self.bestedge[b] = NONE;
+        if let Some(list) = self.blossombestedges.get_mut(b) {
+            *list = None;
+        }
+        self.clear_bestedge(b);
         self.unusedblossoms.push(b as u32);
     }
 
@@ -716,10 +727,10 @@ impl<'a> Solver<'a> {
     fn unlabel(&mut self, b: usize) {
         self.label[b] = 0;
         self.labelend[b] = NONE;
-        self.bestedge[b] = NONE;
+        self.clear_bestedge(b);
         self.tree_root[b] = u32::MAX;
-        if b >= self.n {
-            self.blossombestedges[b] = None;
+        if let Some(list) = self.blossombestedges.get_mut(b) {
+            *list = None;
         }
     }
 
@@ -742,7 +753,7 @@ impl<'a> Solver<'a> {
                 for &v in &leaves {
                     self.label[v as usize] = 0;
                     self.labelend[v as usize] = NONE;
-                    self.bestedge[v as usize] = NONE;
+                    self.clear_bestedge(v as usize);
                 }
                 self.unlabel(bu);
                 if bu >= self.n && was_s && self.dual[bu] == 0 {
@@ -972,7 +983,9 @@ impl<'a> Solver<'a> {
             self.label.fill(0);
             self.bestedge.fill(NONE);
             for b in n..2 * n {
-                self.blossombestedges[b] = None;
+                if let Some(list) = self.blossombestedges.get_mut(b) {
+                    *list = None;
+                }
             }
             self.allowedge.fill(false);
             self.queue.clear();
