@@ -87,7 +87,19 @@ pub fn is_convex(points: &[Point3<f64>]) -> bool {
     // Turns are measured in the projection on the Newell plane, where the turning angles of a
     // closed polygon sum to exactly 2πk (k = 1 for a simple convex one), planar or not.
     let (u, v) = crate::triangulate::plane_basis(&n);
-    let p2: Vec<(f64, f64)> = points.iter().map(|p| (p.coords.dot(&u), p.coords.dot(&v))).collect();
+    let project = |p: &Point3<f64>| (p.coords.dot(&u), p.coords.dot(&v));
+    // Small polygons (every quad of the Tri-to-Quad prefilter) are projected without allocating.
+    let mut small = [(0.0, 0.0); 8];
+    let large: Vec<(f64, f64)>;
+    let p2: &[(f64, f64)] = if points.len() <= small.len() {
+        for (slot, p) in small.iter_mut().zip(points) {
+            *slot = project(p);
+        }
+        &small[..points.len()]
+    } else {
+        large = points.iter().map(project).collect();
+        &large
+    };
     let len = p2.len();
     let mut total_turn = 0.0;
     for i in 0..len {

@@ -64,14 +64,15 @@ pub enum Rejection {
 /// The unsigned 3-D angle at each corner, radians in `[0, π]`: the true angle between the two
 /// edges, whether or not the polygon is planar.
 pub fn corner_angles(points: &[Point3<f64>]) -> Vec<f64> {
+    (0..points.len()).map(|i| corner_angle(points, i)).collect()
+}
+
+/// The unsigned 3-D angle at corner `i` (as [`corner_angles`], without allocating).
+pub fn corner_angle(points: &[Point3<f64>], i: usize) -> f64 {
     let n = points.len();
-    (0..n)
-        .map(|i| {
-            let to_prev = points[(i + n - 1) % n] - points[i];
-            let to_next = points[(i + 1) % n] - points[i];
-            to_next.cross(&to_prev).norm().atan2(to_next.dot(&to_prev))
-        })
-        .collect()
+    let to_prev = points[(i + n - 1) % n] - points[i];
+    let to_next = points[(i + 1) % n] - points[i];
+    to_next.cross(&to_prev).norm().atan2(to_next.dot(&to_prev))
 }
 
 /// The fold of a quad across each diagonal: the angle between the normals of the two triangles
@@ -105,8 +106,8 @@ pub fn check_polygon(points: &[Point3<f64>], check: &PolygonCheck) -> Result<(),
     if n < 3 || unit_normal(points).is_none() || (0..n).any(|i| points[i] == points[(i + 1) % n]) {
         return Err(Rejection::Degenerate);
     }
-    for (corner, a) in corner_angles(points).into_iter().enumerate() {
-        let degrees = a.to_degrees();
+    for corner in 0..n {
+        let degrees = corner_angle(points, corner).to_degrees();
         if !(check.angle_min_deg - ANGLE_EPS_DEG..=check.angle_max_deg + ANGLE_EPS_DEG).contains(&degrees) {
             return Err(Rejection::Angle { corner, degrees });
         }

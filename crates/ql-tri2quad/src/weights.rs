@@ -19,7 +19,7 @@
 //! flat or isotropic region the matching is decided by `Q_angle` alone.
 
 use ql_mesh::nalgebra::{Point3, Vector3};
-use ql_mesh::verify::corner_angles;
+use ql_mesh::verify::corner_angle;
 
 /// The `Q_align` of an edge without a principal direction: `2/π`.
 pub const UNDEFINED_ALIGN: f64 = std::f64::consts::FRAC_2_PI;
@@ -27,7 +27,7 @@ pub const UNDEFINED_ALIGN: f64 = std::f64::consts::FRAC_2_PI;
 /// `Q_angle = Σ max(0, 90° − |θᵢ − 90°|) / 360°` over the quad's four corner angles: 1 for a
 /// rectangle, smaller for skewed quads.
 pub fn q_angle(quad: &[Point3<f64>; 4]) -> f64 {
-    corner_angles(quad).iter().map(|a| (90.0 - (a.to_degrees() - 90.0).abs()).max(0.0)).sum::<f64>() / 360.0
+    (0..4).map(|i| (90.0 - (corner_angle(quad, i).to_degrees() - 90.0).abs()).max(0.0)).sum::<f64>() / 360.0
 }
 
 /// The principal (maximum curvature) direction from the normals of the faces around an edge,
