@@ -140,3 +140,17 @@ pub(crate) fn criterion_medians(name: &str) -> Result<Vec<(String, f64)>> {
     }
     Ok(rows)
 }
+
+/// A Python virtual environment `target/NAME` with `packages` installed (created once, on
+/// first use): the benchmark anchors never touch the system Python.
+pub(crate) fn python_env(name: &str, packages: &[&str]) -> Result<PathBuf> {
+    let venv = target_dir().join(name);
+    let python = venv.join("bin/python");
+    if !python.exists() {
+        let ok = Command::new("python3").args(["-m", "venv"]).arg(&venv).status()?.success();
+        ensure!(ok, "python3 -m venv {} failed", venv.display());
+        let ok = Command::new(venv.join("bin/pip")).args(["install", "-q"]).args(packages).status()?.success();
+        ensure!(ok, "installing {} failed", packages.join(", "));
+    }
+    Ok(python)
+}

@@ -4,23 +4,8 @@
 
 use anyhow::Result;
 
-use crate::bench::{build_quadlink, criterion_medians, json_number, machine, quadlink, root, target_dir, update_section};
+use crate::bench::{build_quadlink, criterion_medians, json_number, machine, python_env, quadlink, root, target_dir, update_section};
 
-/// A virtual environment with numpy, SciPy, trimesh and rtree under the target folder.
-fn python_env() -> Result<std::path::PathBuf> {
-    let venv = target_dir().join("xtask-venv-eval");
-    let python = venv.join("bin/python");
-    if !python.exists() {
-        let ok = std::process::Command::new("python3").args(["-m", "venv"]).arg(&venv).status()?.success();
-        anyhow::ensure!(ok, "python3 -m venv failed");
-        let ok = std::process::Command::new(venv.join("bin/pip"))
-            .args(["install", "-q", "numpy", "scipy", "trimesh", "rtree"])
-            .status()?
-            .success();
-        anyhow::ensure!(ok, "installing numpy, scipy, trimesh and rtree failed");
-    }
-    Ok(python)
-}
 
 /// trimesh's `contains` (ray parity through an R-tree) needs about 20 minutes per million
 /// voxels here (139 s at 48³ for the two tori), so its IoU runs on a 32³ grid and is compared
@@ -58,7 +43,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let times = criterion_medians("eval")?;
     let time = |name: &str| times.iter().find(|(n, _)| n == name).map(|(_, t)| *t);
     let py = if with_python {
-        let python = python_env()?;
+        let python = python_env("xtask-venv-eval", &["numpy", "scipy", "trimesh", "rtree"])?;
         let script = root().join("benches/python/trimesh_eval.py");
         let out = std::process::Command::new(python)
             .arg(script)

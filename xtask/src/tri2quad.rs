@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 
-use crate::bench::{build_quadlink, machine, quadlink, target_dir, update_section};
+use crate::bench::{build_quadlink, machine, python_env, quadlink, target_dir, update_section};
 
 /// Positions and faces of an OBJ (as written by `quadlink` or PyMeshLab).
 struct Obj {
@@ -66,18 +66,6 @@ impl Obj {
     }
 }
 
-/// A virtual environment with PyMeshLab and networkx under the target folder (created once).
-fn python_env() -> Result<std::path::PathBuf> {
-    let venv = target_dir().join("xtask-venv");
-    let python = venv.join("bin/python");
-    if !python.exists() {
-        let ok = std::process::Command::new("python3").args(["-m", "venv"]).arg(&venv).status()?.success();
-        anyhow::ensure!(ok, "python3 -m venv failed");
-        let ok = std::process::Command::new(venv.join("bin/pip")).args(["install", "-q", "pymeshlab", "networkx", "numpy"]).status()?.success();
-        anyhow::ensure!(ok, "installing pymeshlab and networkx failed");
-    }
-    Ok(python)
-}
 
 fn python(python: &Path, script: &str, args: &[&Path]) -> Result<String> {
     let script = crate::bench::root().join("benches/python").join(script);
@@ -121,7 +109,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             _ => bail!("usage: cargo xtask bench tri2quad [--sizes 20k,200k,2m] [--only sphere|grid] [--python]"),
         }
     }
-    let py = if with_python { Some(python_env()?) } else { None };
+    let py = if with_python { Some(python_env("xtask-venv", &["pymeshlab", "networkx", "numpy"])?) } else { None };
     let bin = build_quadlink()?;
     let dir = target_dir().join("xtask-bench/tri2quad");
     std::fs::create_dir_all(&dir)?;

@@ -21,7 +21,7 @@ use ql_mesh::{PolyMesh, SampleConfig, sample_surface};
 use rayon::prelude::*;
 
 use crate::bvh::Bvh;
-use crate::error::{EvalError, Which, check_finite};
+use crate::error::{EvalError, Which, check_finite, check_finite_points};
 use ql_mesh::kdtree::KdTree;
 use crate::triangles;
 
@@ -185,21 +185,9 @@ pub fn point_surface_distance(
 
 fn check_points(p: &[Point3<f64>], which: Which) -> Result<(), EvalError> {
     if p.is_empty() {
-        return Err(EvalError::Degenerate {
-            which,
-            message: "no sample points".into(),
-        });
+        return Err(EvalError::Degenerate { which, message: "no sample points".into() });
     }
-    match p
-        .iter()
-        .position(|p| !p.coords.iter().all(|c| c.is_finite()))
-    {
-        Some(i) => Err(EvalError::Degenerate {
-            which,
-            message: format!("sample {i} has a non-finite coordinate"),
-        }),
-        None => Ok(()),
-    }
+    check_finite_points(p, which, "sample")
 }
 
 /// Chamfer and Hausdorff distances between two meshes, in the frame they are given in (see

@@ -39,9 +39,9 @@
 use std::collections::HashSet;
 
 use ql_mesh::PolyMesh;
-use ql_mesh::edges::{EdgeTable, corner_faces, side_vertices};
+use ql_mesh::edges::{EdgeTable, corner_faces, same_direction, side_vertices};
 use ql_mesh::nalgebra::{Point3, Vector3};
-use ql_mesh::{normal_angle, unit_normal};
+use ql_mesh::{FaceId, face_normal, normal_angle};
 
 use crate::error::{EvalError, Which, check_finite};
 use ql_mesh::kdtree::KdTree;
@@ -165,7 +165,7 @@ pub fn hard_edges(mesh: &PolyMesh, sharp_angle: f64) -> Vec<(u32, u32)> {
     let corners = corner_faces(mesh);
     let table = EdgeTable::build(mesh, &corners);
     let normals: Vec<Option<Vector3<f64>>> = (0..mesh.n_faces())
-        .map(|f| unit_normal(&mesh.face_positions(f)))
+        .map(|f| face_normal(mesh, FaceId(f as u32)))
         .collect();
     let mut out = Vec::new();
     for e in 0..table.n_edges() {
@@ -181,9 +181,7 @@ pub fn hard_edges(mesh: &PolyMesh, sharp_angle: f64) -> Vec<(u32, u32)> {
                     (Some(ns), Some(nt)) => {
                         // Sides running the same way belong to inconsistently oriented faces:
                         // compare with one normal flipped.
-                        let same = side_vertices(mesh, &corners, s.corner_idx)
-                            == side_vertices(mesh, &corners, t.corner_idx);
-                        let nt = if same { -nt } else { nt };
+                        let nt = if same_direction(mesh, &corners, s, t) { -nt } else { nt };
                         normal_angle(&ns, &nt) > sharp_angle
                     }
                     _ => false,

@@ -59,17 +59,19 @@ impl EvalError {
     }
 }
 
-/// Checks that every coordinate of a mesh is finite.
-pub(crate) fn check_finite(mesh: &ql_mesh::PolyMesh, which: Which) -> Result<(), EvalError> {
-    match mesh
-        .positions()
-        .iter()
-        .position(|p| !p.coords.iter().all(|c| c.is_finite()))
-    {
-        Some(v) => Err(EvalError::Degenerate {
-            which,
-            message: format!("vertex {v} has a non-finite coordinate"),
-        }),
+/// The first point with a non-finite coordinate, as an error naming it `what` (vertex, sample).
+pub(crate) fn check_finite_points(
+    points: &[ql_mesh::nalgebra::Point3<f64>],
+    which: Which,
+    what: &str,
+) -> Result<(), EvalError> {
+    match points.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
+        Some(i) => Err(EvalError::Degenerate { which, message: format!("{what} {i} has a non-finite coordinate") }),
         None => Ok(()),
     }
+}
+
+/// Checks that every coordinate of a mesh is finite.
+pub(crate) fn check_finite(mesh: &ql_mesh::PolyMesh, which: Which) -> Result<(), EvalError> {
+    check_finite_points(mesh.positions(), which, "vertex")
 }

@@ -311,40 +311,17 @@ fn count_flags(grid: &Grid, a: &[bool], b: &[bool]) -> VolumeIou {
     }
 }
 
-/// Counts voxels by an inside test on each centre; z-slices run in parallel and are summed in
-/// order, so the counts do not depend on the thread count.
-fn count(grid: &Grid, inside: impl Fn(&Point3<f64>) -> (bool, bool) + Sync) -> VolumeIou {
-    let n = grid.n;
-    let per_slice: Vec<[u64; 4]> = (0..n)
+/// Inside flags of every voxel by an arbitrary test on its centre (voxels in parallel, in
+/// linear order).
+fn flags(grid: &Grid, inside: impl Fn(&Point3<f64>) -> bool + Sync) -> Vec<bool> {
+    (0..grid.n * grid.n * grid.n)
         .into_par_iter()
-        .map(|k| {
-            let mut c = [0u64; 4];
-            for j in 0..n {
-                for i in 0..n {
-                    let (a, b) = inside(&grid.center(i, j, k));
-                    c[0] += u64::from(a && b);
-                    c[1] += u64::from(a || b);
-                    c[2] += u64::from(a);
-                    c[3] += u64::from(b);
-                }
-            }
-            c
+        .with_min_len(4096)
+        .map(|idx| {
+            let (i, j, k) = grid.voxel(idx);
+            inside(&grid.center(i, j, k))
         })
-        .collect();
-    let mut c = [0u64; 4];
-    for s in per_slice {
-        for t in 0..4 {
-            c[t] += s[t];
-        }
-    }
-    VolumeIou {
-        iou: (c[1] > 0).then(|| c[0] as f64 / c[1] as f64),
-        intersection: c[0],
-        union: c[1],
-        inside_pred: c[2],
-        inside_gt: c[3],
-        resolution: n,
-    }
+        .collect()
 }
 
 /// Checks the inputs and lays out the grid; `Err` holds the answer for a flat union box.
@@ -406,10 +383,7 @@ pub fn volume_iou_naive(
     };
     let (ta, tb) = (triangles(pred, Which::Pred)?, triangles(gt, Which::Gt)?);
     let t = config.threshold;
-    Ok(count(&grid, |p| {
-        (
-            winding_number_naive(&ta, p) >= t,
-            winding_number_naive(&tb, p) >= t,
-        )
-    }))
+    let a = flags(&grid, |p| winding_number_naive(&ta, p) >= t);
+    let b = flags(&grid, |p| winding_number_naive(&tb, p) >= t);
+    Ok(count_flags(&grid, &a, &b))
 }

@@ -3,8 +3,8 @@
 
 use std::collections::VecDeque;
 
-use ql_mesh::edges::{EdgeTable, corner_faces, side_vertices};
-use ql_mesh::{PolyMesh, interior_angles, mesh_stats, planarity_deviation};
+use ql_mesh::edges::{EdgeTable, corner_faces, same_direction, side_vertices};
+use ql_mesh::{PolyMesh, interior_angles, planarity_deviation};
 
 /// Order statistics of a per-face quantity.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -97,13 +97,14 @@ pub struct Quality {
 /// # Ok::<(), ql_mesh::MeshError>(())
 /// ```
 pub fn quality(mesh: &PolyMesh) -> Quality {
-    let stats = mesh_stats(mesh);
     let corners = corner_faces(mesh);
     let table = EdgeTable::build(mesh, &corners);
 
-    // Valence (distinct neighbours) and boundary flags from the edge table.
+    // Valence (distinct neighbours), boundary flags and edge kinds from the one edge table
+    // (the same classification `mesh_stats` makes).
     let mut valence = vec![0usize; mesh.n_vertices()];
     let mut on_boundary = vec![false; mesh.n_vertices()];
+    let (mut boundary_edges, mut nonmanifold_edges, mut orientation_conflicts) = (0, 0, 0);
     for e in 0..table.n_edges() {
         let group = table.group(e);
         let (a, b) = side_vertices(mesh, &corners, group[0].corner_idx);
@@ -113,7 +114,15 @@ pub fn quality(mesh: &PolyMesh) -> Quality {
             on_boundary[a as usize] = true;
             on_boundary[b as usize] = true;
         }
+        match group {
+            [_] => boundary_edges += 1,
+            [s, t] => {
+                orientation_conflicts += usize::from(same_direction(mesh, &corners, s, t));
+            }
+            _ => nonmanifold_edges += 1,
+        }
     }
+    let arity = |k: usize| mesh.faces().filter(|f| f.len() == k).count();
     let mut histogram = Vec::new();
     let (mut singular_interior, mut singular_boundary, mut used) = (0, 0, 0);
     for (v, &k) in valence.iter().enumerate() {
@@ -160,11 +169,11 @@ pub fn quality(mesh: &PolyMesh) -> Quality {
     let has_faces = mesh.n_faces() > 0;
     let nonmanifold_vertices = nonmanifold_vertices(mesh, &corners, &table);
     Quality {
-        n_faces: stats.faces,
+        n_faces: mesh.n_faces(),
         n_vertices: used,
-        triangles: stats.triangles,
-        quads: stats.quads,
-        ngons: stats.ngons,
+        triangles: arity(3),
+        quads: arity(4),
+        ngons: mesh.faces().filter(|f| f.len() > 4).count(),
         valence_histogram: histogram,
         singular_interior,
         singular_boundary,
@@ -173,13 +182,11 @@ pub fn quality(mesh: &PolyMesh) -> Quality {
         aspect_ratio: Summary::of(&aspect),
         planarity: Summary::of(&planarity),
         flipped_faces: flipped_faces(mesh, &corners, &table),
-        boundary_edges: stats.boundary_edges,
-        nonmanifold_edges: stats.nonmanifold_edges,
+        boundary_edges,
+        nonmanifold_edges,
         nonmanifold_vertices,
-        watertight: stats.boundary_edges == 0
-            && stats.nonmanifold_edges == 0
-            && stats.orientation_conflicts == 0,
-        manifold: stats.nonmanifold_edges == 0 && nonmanifold_vertices == 0,
+        watertight: boundary_edges == 0 && nonmanifold_edges == 0 && orientation_conflicts == 0,
+        manifold: nonmanifold_edges == 0 && nonmanifold_vertices == 0,
     }
 }
 
@@ -199,8 +206,7 @@ fn flipped_faces(mesh: &PolyMesh, corners: &[u32], table: &EdgeTable) -> usize {
         if fs == ft {
             continue;
         }
-        let same = side_vertices(mesh, corners, s.corner_idx)
-            == side_vertices(mesh, corners, t.corner_idx);
+        let same = same_direction(mesh, corners, s, t);
         adjacency[fs as usize].push((ft, same));
         adjacency[ft as usize].push((fs, same));
     }

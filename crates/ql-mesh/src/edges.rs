@@ -54,6 +54,11 @@ pub fn side_vertices(mesh: &PolyMesh, corner_to_face: &[u32], c: u32) -> (u32, u
     (indices[c as usize], indices[next as usize])
 }
 
+/// Whether two sides of one edge run the same way (their faces are inconsistently oriented).
+pub fn same_direction(mesh: &PolyMesh, corner_to_face: &[u32], a: &Side, b: &Side) -> bool {
+    side_vertices(mesh, corner_to_face, a.corner_idx) == side_vertices(mesh, corner_to_face, b.corner_idx)
+}
+
 /// The face of each corner (indexed by corner index).
 pub fn corner_faces(mesh: &PolyMesh) -> Vec<u32> {
     let (offsets, _) = mesh.face_layout();

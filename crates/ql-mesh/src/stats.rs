@@ -1,6 +1,6 @@
 //! [`MeshStats`]: the counts `quadlink info` reports, in one O(C log C) pass.
 
-use crate::edges::{EdgeTable, corner_faces, side_vertices};
+use crate::edges::{EdgeTable, corner_faces, same_direction};
 use crate::PolyMesh;
 
 /// Summary counts of a mesh.
@@ -65,13 +65,7 @@ pub fn mesh_stats(mesh: &PolyMesh) -> MeshStats {
         let group = table.group(e);
         match group.len() {
             1 => boundary_edges += 1,
-            2 => {
-                let a = side_vertices(mesh, &corner_to_face, group[0].corner_idx);
-                let b = side_vertices(mesh, &corner_to_face, group[1].corner_idx);
-                if a == b {
-                    orientation_conflicts += 1;
-                }
-            }
+            2 => orientation_conflicts += usize::from(same_direction(mesh, &corner_to_face, &group[0], &group[1])),
             _ => nonmanifold_edges += 1,
         }
     }
