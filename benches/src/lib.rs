@@ -1,1 +1,2 @@
-//! Criterion benchmarks live in `benches/`; this library is empty on purpose.
+//! Criterion benchmarks live in `benches/`, the models benchmark in `examples/`; this
+//! library is empty on purpose.

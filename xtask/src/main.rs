@@ -12,10 +12,14 @@
 //!   on the same sample sets.
 //! - `cargo xtask bench assembly`: Stage III on ground-truth anchors in the paper's Table 2
 //!   layout (Euclidean and oracle retrieval × ablations), and its throughput.
+//! - `cargo xtask bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]`: ql-models'
+//!   tiny preset, training and decoding throughput per backend (the `models-bench` example of
+//!   `benches/`), beside the same model in PyTorch on CPU.
 
 mod assembly;
 mod bench;
 mod eval;
+mod models;
 mod token;
 mod tri2quad;
 
@@ -30,6 +34,7 @@ fn main() -> Result<()> {
         ["bench", "matching", rest @ ..] => tri2quad::matching(rest),
         ["bench", "eval", rest @ ..] => eval::run(rest),
         ["bench", "assembly", rest @ ..] => assembly::run(rest),
-        _ => bail!("usage: cargo xtask bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly"),
+        ["bench", "models", rest @ ..] => models::run(rest),
+        _ => bail!("usage: cargo xtask bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly | bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]"),
     }
 }

@@ -1,0 +1,300 @@
+//! The transformer parts every model here shares: multi-head attention with rotary positions and
+//! a per-layer key/value cache, the GELU feed-forward, the pre-norm block with an optional
+//! residual cross-attention, and Fourier features of 3-D positions.
+//!
+//! Shapes: activations are `[batch, tokens, width]`; inside attention, `[batch, heads, tokens,
+//! head_dim]`.
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::tensor::activation::{gelu, softmax};
+use burn::tensor::{Bool, Device, Tensor, TensorData};
+
+/// The value that masked attention scores take before the softmax (finite, so a fully masked
+/// row gives a uniform distribution instead of NaN).
+const MASKED: f32 = -1.0e9;
+
+/// Rotary position tables for a run of positions: `cos` and `sin` of shape
+/// `[1, 1, positions, head_dim]`, each frequency written twice (the rotate-half layout).
+///
+/// Pair `i` of a head (components `i` and `i + head_dim/2`) turns by `position · θ^(−2i/head_dim)`.
+#[derive(Clone, Debug)]
+pub struct Rope {
+    cos: Tensor<4>,
+    sin: Tensor<4>,
+}
+
+impl Rope {
+    /// Tables for `positions` (absolute positions at one hourglass level).
+    pub fn new(theta: f64, head_dim: usize, positions: std::ops::Range<usize>, device: &Device) -> Self {
+        assert!(head_dim % 2 == 0, "rotary positions need an even head width");
+        let half = head_dim / 2;
+        let n = positions.len();
+        let mut cos = Vec::with_capacity(n * head_dim);
+        let mut sin = Vec::with_capacity(n * head_dim);
+        for p in positions {
+            for _ in 0..2 {
+                for i in 0..half {
+                    let freq = theta.powf(-2.0 * i as f64 / head_dim as f64);
+                    let angle = p as f64 * freq;
+                    cos.push(angle.cos() as f32);
+                    sin.push(angle.sin() as f32);
+                }
+            }
+        }
+        let shape = [1, 1, n, head_dim];
+        Self {
+            cos: Tensor::from_data(TensorData::new(cos, shape), device),
+            sin: Tensor::from_data(TensorData::new(sin, shape), device),
+        }
+    }
+
+    /// The table of one position (for a decoding step).
+    pub fn at(&self, position: usize) -> Rope {
+        Rope { cos: self.cos.clone().narrow(2, position, 1), sin: self.sin.clone().narrow(2, position, 1) }
+    }
+
+    /// Rotates `x` (`[batch, heads, tokens, head_dim]`, tokens = the table's positions).
+    pub fn apply(&self, x: Tensor<4>) -> Tensor<4> {
+        let [_, _, _, d] = x.dims();
+        let half = d / 2;
+        let x1 = x.clone().narrow(3, 0, half);
+        let x2 = x.clone().narrow(3, half, half);
+        let rotated = Tensor::cat(vec![x2.neg(), x1], 3);
+        x * self.cos.clone() + rotated * self.sin.clone()
+    }
+}
+
+/// Keys and values of one attention layer for the tokens seen so far (`[batch, heads, t,
+/// head_dim]`), grown by one token per decoding step.
+#[derive(Clone, Debug, Default)]
+pub struct KvCache {
+    kv: Option<(Tensor<4>, Tensor<4>)>,
+}
+
+impl KvCache {
+    /// Number of cached tokens.
+    pub fn len(&self) -> usize {
+        self.kv.as_ref().map_or(0, |(k, _)| k.dims()[2])
+    }
+
+    /// Whether nothing is cached yet.
+    pub fn is_empty(&self) -> bool {
+        self.kv.is_none()
+    }
+
+    fn append(&mut self, k: Tensor<4>, v: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
+        let kv = match self.kv.take() {
+            None => (k, v),
+            Some((k0, v0)) => (Tensor::cat(vec![k0, k], 2), Tensor::cat(vec![v0, v], 2)),
+        };
+        self.kv = Some(kv.clone());
+        kv
+    }
+}
+
+/// Configuration of [`Attention`].
+#[derive(Config, Debug)]
+pub struct AttentionConfig {
+    /// Width of the queries' stream (and of the output).
+    pub d_model: usize,
+    /// Width of the keys' and values' stream (the context for cross-attention).
+    pub d_context: usize,
+    /// Number of heads; `d_model` must be a multiple.
+    pub n_heads: usize,
+}
+
+impl AttentionConfig {
+    /// Builds the layer with burn's default (Kaiming-uniform) initialisation.
+    pub fn init(&self, device: &Device) -> Attention {
+        assert!(self.d_model % self.n_heads == 0, "width {} is not a multiple of {} heads", self.d_model, self.n_heads);
+        Attention {
+            query: LinearConfig::new(self.d_model, self.d_model).init(device),
+            key: LinearConfig::new(self.d_context, self.d_model).init(device),
+            value: LinearConfig::new(self.d_context, self.d_model).init(device),
+            output: LinearConfig::new(self.d_model, self.d_model).init(device),
+            n_heads: self.n_heads,
+        }
+    }
+}
+
+/// Multi-head scaled dot-product attention, written out (matmul, mask, softmax, matmul) so that
+/// every backend and autodiff run the same operations.
+#[derive(Module, Debug)]
+pub struct Attention {
+    query: Linear,
+    key: Linear,
+    value: Linear,
+    output: Linear,
+    n_heads: usize,
+}
+
+impl Attention {
+    fn split(&self, x: Tensor<3>) -> Tensor<4> {
+        let [b, t, d] = x.dims();
+        x.reshape([b, t, self.n_heads, d / self.n_heads]).swap_dims(1, 2)
+    }
+
+    fn merge(x: Tensor<4>) -> Tensor<3> {
+        let [b, h, t, dh] = x.dims();
+        x.swap_dims(1, 2).reshape([b, t, h * dh])
+    }
+
+    /// Keys and values of a context (`[batch, tokens, d_context]`), split into heads; decoding
+    /// computes them once per sequence.
+    pub fn context(&self, context: Tensor<3>) -> (Tensor<4>, Tensor<4>) {
+        (self.split(self.key.forward(context.clone())), self.split(self.value.forward(context)))
+    }
+
+    fn attend(&self, q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, mask: Option<Tensor<4, Bool>>) -> Tensor<3> {
+        let dh = q.dims()[3];
+        let mut scores = q.matmul(k.swap_dims(2, 3)).mul_scalar(1.0 / (dh as f64).sqrt());
+        if let Some(mask) = mask {
+            scores = scores.mask_fill(mask, MASKED);
+        }
+        let weights = softmax(scores, 3);
+        self.output.forward(Self::merge(weights.matmul(v)))
+    }
+
+    /// Self-attention over a whole sequence; `causal` hides later tokens, `rope` (tables for
+    /// positions `0..tokens`) rotates queries and keys.
+    pub fn forward_self(&self, x: Tensor<3>, rope: Option<&Rope>, causal: bool) -> Tensor<3> {
+        let [b, t, _] = x.dims();
+        let mut q = self.split(self.query.forward(x.clone()));
+        let mut k = self.split(self.key.forward(x.clone()));
+        let v = self.split(self.value.forward(x));
+        if let Some(rope) = rope {
+            q = rope.apply(q);
+            k = rope.apply(k);
+        }
+        let mask = causal.then(|| {
+            Tensor::<2, Bool>::tril_mask([t, t], 0, &q.device())
+                .reshape([1, 1, t, t])
+                .expand([b, self.n_heads, t, t])
+        });
+        self.attend(q, k, v, mask)
+    }
+
+    /// One decoding step of causal self-attention: `x` is `[batch, 1, width]`, `rope` holds the
+    /// table of the token's position, and `cache` the earlier tokens' keys and values.
+    pub fn step_self(&self, x: Tensor<3>, rope: Option<&Rope>, cache: &mut KvCache) -> Tensor<3> {
+        let mut q = self.split(self.query.forward(x.clone()));
+        let mut k = self.split(self.key.forward(x.clone()));
+        let v = self.split(self.value.forward(x));
+        if let Some(rope) = rope {
+            q = rope.apply(q);
+            k = rope.apply(k);
+        }
+        let (k, v) = cache.append(k, v);
+        self.attend(q, k, v, None)
+    }
+
+    /// Cross-attention to a context whose keys and values come from [`Attention::context`].
+    pub fn forward_cross(&self, x: Tensor<3>, context: &(Tensor<4>, Tensor<4>)) -> Tensor<3> {
+        let q = self.split(self.query.forward(x));
+        self.attend(q, context.0.clone(), context.1.clone(), None)
+    }
+}
+
+/// The position-wise feed-forward: linear, GELU, linear.
+#[derive(Module, Debug)]
+pub struct FeedForward {
+    up: Linear,
+    down: Linear,
+}
+
+impl FeedForward {
+    /// A feed-forward of width `d_model` with a hidden layer of `d_ff`.
+    pub fn new(d_model: usize, d_ff: usize, device: &Device) -> Self {
+        Self { up: LinearConfig::new(d_model, d_ff).init(device), down: LinearConfig::new(d_ff, d_model).init(device) }
+    }
+
+    /// Applies it token by token.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        self.down.forward(gelu(self.up.forward(x)))
+    }
+}
+
+/// Configuration of [`Block`].
+#[derive(Config, Debug)]
+pub struct BlockConfig {
+    /// Width of the token stream.
+    pub d_model: usize,
+    /// Number of attention heads.
+    pub n_heads: usize,
+    /// Hidden width of the feed-forward.
+    pub d_ff: usize,
+    /// Width of the cross-attention context, or `None` (the default) for a block without
+    /// cross-attention.
+    pub d_context: Option<usize>,
+}
+
+impl BlockConfig {
+    /// Builds the block.
+    pub fn init(&self, device: &Device) -> Block {
+        let norm = || LayerNormConfig::new(self.d_model).init(device);
+        Block {
+            norm_self: norm(),
+            self_attention: AttentionConfig::new(self.d_model, self.d_model, self.n_heads).init(device),
+            norm_cross: self.d_context.map(|_| norm()),
+            cross_attention: self.d_context.map(|c| AttentionConfig::new(self.d_model, c, self.n_heads).init(device)),
+            norm_ff: norm(),
+            feed_forward: FeedForward::new(self.d_model, self.d_ff, device),
+        }
+    }
+}
+
+/// A pre-norm transformer block: `x += SelfAttn(LN(x))`, then (when it has one) the residual
+/// cross-attention `x += CrossAttn(LN(x), C)`, then `x += FF(LN(x))`.
+#[derive(Module, Debug)]
+pub struct Block {
+    norm_self: LayerNorm,
+    self_attention: Attention,
+    norm_cross: Option<LayerNorm>,
+    cross_attention: Option<Attention>,
+    norm_ff: LayerNorm,
+    feed_forward: FeedForward,
+}
+
+impl Block {
+    /// The cross-attention's keys and values of `context` (`None` for a block without one).
+    pub fn context(&self, context: &Tensor<3>) -> Option<(Tensor<4>, Tensor<4>)> {
+        self.cross_attention.as_ref().map(|a| a.context(context.clone()))
+    }
+
+    fn cross_and_ff(&self, mut x: Tensor<3>, context: Option<&(Tensor<4>, Tensor<4>)>) -> Tensor<3> {
+        if let (Some(norm), Some(attn), Some(ctx)) = (&self.norm_cross, &self.cross_attention, context) {
+            x = x.clone() + attn.forward_cross(norm.forward(x), ctx);
+        }
+        x.clone() + self.feed_forward.forward(self.norm_ff.forward(x))
+    }
+
+    /// The block over a whole sequence.
+    pub fn forward(&self, x: Tensor<3>, context: Option<&(Tensor<4>, Tensor<4>)>, rope: Option<&Rope>, causal: bool) -> Tensor<3> {
+        let x = x.clone() + self.self_attention.forward_self(self.norm_self.forward(x), rope, causal);
+        self.cross_and_ff(x, context)
+    }
+
+    /// The block for one new token of a causal sequence.
+    pub fn step(&self, x: Tensor<3>, context: Option<&(Tensor<4>, Tensor<4>)>, rope: Option<&Rope>, cache: &mut KvCache) -> Tensor<3> {
+        let x = x.clone() + self.self_attention.step_self(self.norm_self.forward(x), rope, cache);
+        self.cross_and_ff(x, context)
+    }
+}
+
+/// Width of [`fourier_features`] for `n_freqs` frequencies: the raw coordinates plus a sine and a
+/// cosine per coordinate and frequency.
+pub fn fourier_width(n_freqs: usize) -> usize {
+    3 + 6 * n_freqs
+}
+
+/// Fourier features of positions `[batch, n, 3]`: `[x, sin(2^i π x), cos(2^i π x)]` for
+/// `i < n_freqs`, per coordinate (NeRF's encoding, as Michelangelo uses it).
+pub fn fourier_features(xyz: Tensor<3>, n_freqs: usize) -> Tensor<3> {
+    let [b, n, _] = xyz.dims();
+    let freqs: Vec<f32> = (0..n_freqs).map(|i| (2f64.powi(i as i32) * std::f64::consts::PI) as f32).collect();
+    let freqs = Tensor::<4>::from_data(TensorData::new(freqs, [1, 1, 1, n_freqs]), &xyz.device());
+    let angles = (xyz.clone().reshape([b, n, 3, 1]) * freqs).reshape([b, n, 3 * n_freqs]);
+    Tensor::cat(vec![xyz, angles.clone().sin(), angles.cos()], 2)
+}

@@ -1,0 +1,80 @@
+//! The learned stages of QuadLink in [burn](https://burn.dev) 0.22: Stage I's point encoder and
+//! hourglass anchor transformer, Stage II's contrastive link encoder, their training loops,
+//! checkpoints, and grammar-constrained KV-cached sampling.
+//!
+//! # Overview
+//!
+//! - [`PointEncoder`] (Michelangelo's form) turns a surface sample into latent tokens.
+//! - [`Hourglass`] (Meshtron's hourglass, shortening by 3) predicts anchor tokens with a
+//!   residual cross-attention to those latents in every block; [`AnchorModel`] joins them, with
+//!   the optional topology conditioning of the Goldberg experiment.
+//! - [`LinkModel`] embeds every vertex and face centroid so that a face's vertices lie near its
+//!   centroid; [`triplet`] has its hard-negative loss.
+//! - [`AnchorTrainer`] and [`LinkTrainer`] train and checkpoint them; [`generate`] samples.
+//! - The library takes a [`Device`](burn::tensor::Device); [`Backend`] maps a name (`flex`,
+//!   `ndarray`, `wgpu`: cargo features of this crate) to one.
+//!
+//! Every configuration is a burn [`Config`](burn::config::Config) with a `paper()` preset (the
+//! paper's sizes) and a `tiny()` preset that trains on two CPU cores.
+//!
+//! # What this crate is not for
+//!
+//! Tokenisation rules live in [`ql_token`]; turning embeddings into faces is
+//! [`ql-assembly`](https://docs.rs/ql-assembly)'s job; datasets and run directories belong to
+//! the `xtask`.
+
+/// The burn release this crate is written against, re-exported so callers use the same one.
+pub use burn;
+
+pub mod anchor;
+pub mod backend;
+pub mod checkpoint;
+pub mod data;
+pub mod encoder;
+mod error;
+pub mod hourglass;
+pub mod layers;
+pub mod link;
+pub mod sample;
+pub mod schedule;
+pub mod train;
+pub mod triplet;
+
+pub use anchor::{AnchorModel, AnchorModelConfig};
+pub use backend::Backend;
+pub use encoder::{PointEncoder, PointEncoderConfig, QueryMode};
+pub use error::ModelError;
+pub use hourglass::{Hourglass, HourglassConfig};
+pub use link::{LinkModel, LinkModelConfig};
+pub use sample::{Generated, SamplerConfig, generate};
+pub use schedule::LrSchedule;
+pub use train::{AnchorTrainer, LinkTrainer, Progress, TrainConfig, load_anchor_model, load_link_model};
+pub use triplet::TripletSchedule;
+
+/// Reads a float tensor back to the host as `f32`s (row-major).
+pub fn to_vec<const D: usize>(tensor: burn::tensor::Tensor<D>) -> Vec<f32> {
+    tensor.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32 above")
+}
+
+static INIT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Builds a module with `init` right after seeding `device` with `seed`, and draws every
+/// parameter before returning, under a process-wide lock.
+///
+/// burn's generator is global to a backend and its parameters are initialised lazily, so a
+/// plain `device.seed(s); config.init(&device)` gives other weights whenever another thread
+/// draws random numbers in between (parallel tests do). Every initialisation in this crate
+/// goes through here.
+pub fn init_seeded<M: burn::module::Module>(device: &burn::tensor::Device, seed: u64, init: impl FnOnce() -> M) -> M {
+    struct Draw;
+    impl burn::module::ModuleVisitor for Draw {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<burn::tensor::Tensor<D>>) {
+            let _ = param.val();
+        }
+    }
+    let _guard = INIT_LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    device.seed(seed);
+    let module = init();
+    module.visit(&mut Draw);
+    module
+}

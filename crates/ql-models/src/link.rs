@@ -1,0 +1,107 @@
+//! Stage II's link encoder (the paper's "adaptive" encoder, Sec. 3.2 and appendix B.2): one
+//! embedding per anchor, so that a face's vertices lie near its centroid in embedding space.
+//!
+//! 1. Every anchor (each vertex and each face centroid) is a query: Fourier features of its
+//!    position (8 frequencies with the raw coordinates), a linear projection, plus a learned
+//!    embedding of its kind (vertex or centroid). The number of queries follows the mesh.
+//! 2. Blocks of self-attention among the anchors (no mask, no positions: a set) and residual
+//!    cross-attention to the point-cloud latents of the link model's own [`PointEncoder`].
+//! 3. A final norm and a linear projection to `d_embed` dimensions, then L2 normalisation, so
+//!    squared distances lie in `[0, 4]` and the triplet margins 0.2–0.3 have a fixed scale.
+//!
+//! `d_embed` is 64 in the tiny preset and 128 at paper scale (the paper does not state it; 64
+//! is what [`ql_assembly`'s](https://docs.rs/ql-assembly) benchmarks retrieve with).
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::tensor::{Device, Int, Tensor};
+
+use crate::encoder::{PointEncoder, PointEncoderConfig};
+use crate::layers::{Block, BlockConfig, fourier_features, fourier_width};
+
+/// Kind ids of [`LinkModel::forward`]'s `kinds` input.
+pub const VERTEX: i64 = 0;
+/// See [`VERTEX`].
+pub const CENTROID: i64 = 1;
+
+/// Configuration of [`LinkModel`].
+#[derive(Config, Debug)]
+pub struct LinkModelConfig {
+    /// The point encoder (its width is the anchors' context width).
+    pub encoder: PointEncoderConfig,
+    /// Width of the anchor stream.
+    pub width: usize,
+    /// Attention heads.
+    pub n_heads: usize,
+    /// Hidden width of the feed-forwards.
+    pub d_ff: usize,
+    /// Anchor blocks.
+    pub n_layers: usize,
+    /// Embedding dimension D.
+    pub d_embed: usize,
+    /// Fourier frequencies of the anchor positions.
+    #[config(default = 8)]
+    pub n_freqs: usize,
+}
+
+impl LinkModelConfig {
+    /// Paper scale: the paper-size encoder, 8 anchor blocks of width 768, D = 128.
+    pub fn paper() -> Self {
+        Self::new(PointEncoderConfig::paper(), 768, 12, 3072, 8, 128)
+    }
+
+    /// The tiny preset: the tiny encoder, 4 anchor blocks of width 256, D = 64.
+    pub fn tiny() -> Self {
+        Self::new(PointEncoderConfig::tiny(), 256, 4, 1024, 4, 64)
+    }
+
+    /// Builds the model.
+    pub fn init(&self, device: &Device) -> LinkModel {
+        let block = BlockConfig::new(self.width, self.n_heads, self.d_ff).with_d_context(Some(self.encoder.width));
+        LinkModel {
+            encoder: self.encoder.init(device),
+            input: LinearConfig::new(fourier_width(self.n_freqs), self.width).init(device),
+            kind: EmbeddingConfig::new(2, self.width).init(device),
+            blocks: (0..self.n_layers).map(|_| block.init(device)).collect(),
+            norm: LayerNormConfig::new(self.width).init(device),
+            output: LinearConfig::new(self.width, self.d_embed).init(device),
+            n_freqs: self.n_freqs,
+        }
+    }
+}
+
+/// The link encoder (see the module docs).
+#[derive(Module, Debug)]
+pub struct LinkModel {
+    /// The point encoder of the link model.
+    pub encoder: PointEncoder,
+    input: Linear,
+    kind: Embedding,
+    blocks: Vec<Block>,
+    norm: LayerNorm,
+    output: Linear,
+    n_freqs: usize,
+}
+
+impl LinkModel {
+    /// The embedding dimension D.
+    pub fn embed_dim(&self) -> usize {
+        self.output.weight.dims()[1]
+    }
+
+    /// Unit embeddings `[batch, anchors, d_embed]` of anchors at `positions` (`[batch, anchors,
+    /// 3]`) of the given `kinds` ([`VERTEX`] or [`CENTROID`], `[batch, anchors]`), for the
+    /// shape sampled as `points` (`[batch, n, 6]`).
+    pub fn forward(&self, points: Tensor<3>, positions: Tensor<3>, kinds: Tensor<2, Int>) -> Tensor<3> {
+        let latents = self.encoder.forward(points, None);
+        let mut x = self.input.forward(fourier_features(positions, self.n_freqs)) + self.kind.forward(kinds);
+        for block in &self.blocks {
+            let context = block.context(&latents);
+            x = block.forward(x, context.as_ref(), None, false);
+        }
+        let e = self.output.forward(self.norm.forward(x));
+        let norm = e.clone().powf_scalar(2.0).sum_dim(2).sqrt().clamp_min(1e-12);
+        e / norm
+    }
+}

@@ -1,0 +1,175 @@
+//! Stage I sampling: token by token through the KV-cached hourglass, with ql-token's grammar
+//! mask applied to the logits before each draw, so every output decodes.
+//!
+//! Each draw: logits of disallowed tokens are dropped; the rest are divided by the temperature;
+//! the `top_k` largest are kept (ties by lower id); their softmax is cut to the smallest prefix
+//! whose mass reaches `top_p`; one token is drawn from the renormalised remainder with a seeded
+//! [`Rng`]. Temperature 0 is greedy decoding (the largest allowed logit). The forced `<pad>`s
+//! after `<sep>` are fed without a draw. Decoding stops at `<eos>`; the grammar's point limit
+//! (derived from `max_tokens`) makes the model close the sequence before the limit.
+
+use std::time::Instant;
+
+use burn::config::Config;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+use ql_mesh::Rng;
+use ql_token::{Anchors, Grammar, Vocab, decode};
+
+use crate::data::unframe;
+use crate::{AnchorModel, ModelError};
+
+/// Configuration of [`generate`].
+#[derive(Config, Debug)]
+pub struct SamplerConfig {
+    /// Softmax temperature; 0 decodes greedily.
+    #[config(default = 0.5)]
+    pub temperature: f64,
+    /// Tokens kept by top-k filtering (0 keeps all).
+    #[config(default = 20)]
+    pub top_k: usize,
+    /// Nucleus mass of top-p filtering.
+    #[config(default = 0.95)]
+    pub top_p: f64,
+    /// Seed of the draws.
+    #[config(default = 0)]
+    pub seed: u64,
+    /// Longest model sequence; `None` uses the model's maximum.
+    pub max_tokens: Option<usize>,
+    /// Decode with the per-layer KV cache (true) or by a full forward pass over the prefix at
+    /// every step (false; the reference the tests and benchmarks compare against).
+    #[config(default = true)]
+    pub cache: bool,
+}
+
+impl SamplerConfig {
+    /// Greedy decoding.
+    pub fn greedy() -> Self {
+        Self::new().with_temperature(0.0)
+    }
+}
+
+/// A generated anchor sequence.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Generated {
+    /// The model sequence, `<bos>` … `<eos>`.
+    pub tokens: Vec<u32>,
+    /// The codec ids ([`unframe`]).
+    pub ids: Vec<u32>,
+    /// The decoded anchors.
+    pub anchors: Anchors,
+    /// Whether it ended with `<eos>` (false: stopped at the length limit).
+    pub finished: bool,
+    /// Wall seconds of decoding (after the encoder).
+    pub seconds: f64,
+}
+
+/// Chooses the next token from `logits` under `allowed` (see the module docs).
+///
+/// # Panics
+/// If nothing is allowed (the grammar guarantees a non-empty mask before `<eos>`).
+pub fn choose(logits: &[f32], allowed: &[bool], config: &SamplerConfig, rng: &mut Rng) -> u32 {
+    let mut cands: Vec<(f32, u32)> =
+        logits.iter().zip(allowed).enumerate().filter(|&(_, (_, &a))| a).map(|(i, (&l, _))| (l, i as u32)).collect();
+    assert!(!cands.is_empty(), "the grammar allows no token");
+    let by_logit = |a: &(f32, u32), b: &(f32, u32)| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1));
+    if config.temperature <= 0.0 {
+        return cands.iter().min_by(|a, b| by_logit(a, b)).expect("non-empty").1;
+    }
+    let k = if config.top_k == 0 { cands.len() } else { config.top_k.min(cands.len()) };
+    if k < cands.len() {
+        cands.select_nth_unstable_by(k - 1, by_logit);
+        cands.truncate(k);
+    }
+    cands.sort_by(by_logit);
+    let top = f64::from(cands[0].0);
+    let mut probs: Vec<f64> = cands.iter().map(|c| ((f64::from(c.0) - top) / config.temperature).exp()).collect();
+    let total: f64 = probs.iter().sum();
+    let mut mass = 0.0;
+    let mut keep = probs.len();
+    for (i, p) in probs.iter().enumerate() {
+        mass += p / total;
+        if mass >= config.top_p {
+            keep = i + 1;
+            break;
+        }
+    }
+    probs.truncate(keep);
+    let total: f64 = probs.iter().sum();
+    let mut u = rng.next_f64() * total;
+    for (p, c) in probs.iter().zip(&cands) {
+        if u < *p {
+            return c.1;
+        }
+        u -= p;
+    }
+    cands[keep - 1].1
+}
+
+/// The logits of the next token after `tokens` by a full forward pass (no cache).
+fn full_logits(model: &AnchorModel, context: &crate::hourglass::DecoderContext, tokens: &[u32], device: &Device) -> Tensor<2> {
+    let ids: Vec<i64> = tokens.iter().map(|&t| i64::from(t)).collect();
+    let t = ids.len();
+    let input = Tensor::<2, Int>::from_data(TensorData::new(ids, [1, t]), device);
+    let logits = model.decoder.forward(input, context);
+    let v = logits.dims()[2];
+    logits.narrow(1, t - 1, 1).reshape([1, v])
+}
+
+/// Generates anchors for one point cloud (`points`: `[n, 6]` row-major; `topology`: `T / T_max`
+/// for a topology-conditioned model).
+///
+/// # Errors
+/// [`ModelError::Token`] if the decoded sequence is rejected (which the grammar prevents);
+/// [`ModelError::Config`] for a model whose vocabulary does not match `vocab`.
+pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, vocab: Vocab, config: &SamplerConfig, device: &Device) -> Result<Generated, ModelError> {
+    let v = vocab.size() as usize;
+    if model.decoder.vocab_size() != v {
+        return Err(ModelError::Config(format!("the model has {} tokens, the vocabulary {v}", model.decoder.vocab_size())));
+    }
+    let max_tokens = config.max_tokens.unwrap_or(model.decoder.max_tokens()).min(model.decoder.max_tokens());
+    // <bos>, 3 per point, <sep> <pad> <pad>, <eos>.
+    let max_points = max_tokens.saturating_sub(5) / 3;
+    let n = points.len() / 6;
+    let cloud = Tensor::<3>::from_data(TensorData::new(points.to_vec(), [1, n, 6]), device);
+    let topology = topology.map(|t| Tensor::<2>::from_data(TensorData::new(vec![t], [1, 1]), device));
+    let context = model.context(cloud, topology);
+    let start = Instant::now();
+    let mut grammar = Grammar::new(vocab, max_points);
+    let mut rng = Rng::seed_from_u64(config.seed);
+    let mut state = model.start(1, device);
+    let mut tokens = vec![vocab.bos()];
+    let mut forced = 0usize;
+    let mut allowed = vec![false; v];
+    let mut finished = false;
+    while tokens.len() < max_tokens {
+        let last = *tokens.last().expect("starts with <bos>");
+        let logits = if config.cache {
+            let input = Tensor::<2, Int>::from_data(TensorData::new(vec![i64::from(last)], [1, 1]), device);
+            model.decoder.step(input, &context, &mut state)
+        } else {
+            full_logits(model, &context, &tokens, device)
+        };
+        let next = if forced > 0 {
+            forced -= 1;
+            vocab.pad()
+        } else {
+            let logits = crate::to_vec(logits);
+            grammar.mask(&mut allowed);
+            let next = choose(&logits, &allowed, config, &mut rng);
+            grammar.push(next)?;
+            next
+        };
+        tokens.push(next);
+        if Some(next) == vocab.sep() {
+            forced = 2;
+        }
+        if next == vocab.eos() {
+            finished = true;
+            break;
+        }
+    }
+    let ids = unframe(&tokens, vocab);
+    let anchors = decode(&ids, vocab)?;
+    Ok(Generated { tokens, ids, anchors, finished, seconds: start.elapsed().as_secs_f64() })
+}

@@ -1,0 +1,407 @@
+//! Training loops: teacher-forced next-token cross-entropy for Stage I, the hard-negative
+//! triplet loss for Stage II, both with AdamW (β 0.9 / 0.95, weight decay 10⁻⁴), the
+//! [`LrSchedule`] and per-parameter gradient-norm clipping, logging loss and throughput every
+//! step and checkpointing so that a run resumes exactly where it stopped.
+//!
+//! Determinism: weights are initialised by [`init_seeded`](crate::init_seeded) with the run's seed, and the example order of
+//! epoch `e` is a shuffle seeded by `(seed, e)`, so a resumed run sees the same batches as an
+//! uninterrupted one.
+
+use std::path::Path;
+use std::time::Instant;
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::grad_clipping::GradientClippingConfig;
+use burn::optim::ModuleOptimizer;
+use burn::tensor::activation::log_softmax;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+use ql_mesh::Rng;
+use ql_token::Vocab;
+
+use crate::checkpoint::{self, CheckpointMeta, ModelKind, StepRecord, TokenizerMode, record_error};
+use crate::data::{AnchorExample, LinkExample, TokenBatch};
+use crate::{AnchorModel, AnchorModelConfig, LinkModel, LinkModelConfig, LrSchedule, ModelError, TripletSchedule, triplet};
+
+/// Configuration of a training run.
+#[derive(Config, Debug)]
+pub struct TrainConfig {
+    /// Total optimiser steps.
+    pub steps: usize,
+    /// Examples per step (Stage I; Stage II takes one mesh per step).
+    #[config(default = 4)]
+    pub batch_size: usize,
+    /// The learning-rate schedule.
+    #[config(default = "LrSchedule::new()")]
+    pub lr: LrSchedule,
+    /// AdamW weight decay.
+    #[config(default = 1.0e-4)]
+    pub weight_decay: f32,
+    /// AdamW β₁.
+    #[config(default = 0.9)]
+    pub beta_1: f32,
+    /// AdamW β₂.
+    #[config(default = 0.95)]
+    pub beta_2: f32,
+    /// Largest L2 norm of each parameter's gradient.
+    #[config(default = 1.0)]
+    pub grad_clip: f32,
+    /// Seed of the initialisation and of the example order.
+    #[config(default = 42)]
+    pub seed: u64,
+    /// Write a checkpoint every this many steps (0: only at the end) when training with a
+    /// checkpoint directory.
+    #[config(default = 0)]
+    pub checkpoint_every: usize,
+}
+
+impl TrainConfig {
+    fn optimizer(&self) -> ModuleOptimizer {
+        AdamWConfig::new()
+            .with_beta_1(self.beta_1)
+            .with_beta_2(self.beta_2)
+            .with_weight_decay(self.weight_decay)
+            .with_grad_clipping(Some(GradientClippingConfig::Norm(self.grad_clip)))
+            .init()
+    }
+}
+
+/// What a training step reports.
+pub type StepLog = StepRecord;
+
+/// The example order of one epoch: a seeded Fisher–Yates shuffle of `0..n`.
+pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
+    let mut rng = Rng::seed_from_u64(seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut order: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        let j = rng.below(i as u64 + 1) as usize;
+        order.swap(i, j);
+    }
+    order
+}
+
+fn float_tensor<const D: usize>(values: &[f32], shape: [usize; D], device: &Device) -> Tensor<D> {
+    Tensor::from_data(TensorData::new(values.to_vec(), shape), device)
+}
+
+fn int_tensor<const D: usize>(values: &[i64], shape: [usize; D], device: &Device) -> Tensor<D, Int> {
+    Tensor::from_data(TensorData::new(values.to_vec(), shape), device)
+}
+
+/// The mean cross-entropy of `batch`'s weighted targets under `model` (teacher forcing).
+pub fn anchor_loss(model: &AnchorModel, batch: &TokenBatch, device: &Device) -> Tensor<1> {
+    let (b, t) = (batch.batch, batch.len);
+    let points = float_tensor(&batch.points, [b, batch.n_points, 6], device);
+    let topology = model.topology.as_ref().map(|_| float_tensor(&batch.topology, [b, 1], device));
+    let logits = model.forward(points, topology, int_tensor(&batch.inputs, [b, t], device));
+    let logp = log_softmax(logits, 2);
+    let nll = logp.gather(2, int_tensor(&batch.targets, [b, t, 1], device)).reshape([b, t]).neg();
+    let weights = float_tensor(&batch.weights, [b, t], device);
+    (nll * weights).sum().div_scalar(batch.n_targets().max(1) as f64)
+}
+
+/// The triplet loss of one link example under `model`.
+pub fn link_loss(model: &LinkModel, example: &LinkExample, k: usize, margin: f64, device: &Device) -> Tensor<1> {
+    let n = example.points.len() / 6;
+    let a = example.anchors.len() / 3;
+    let points = float_tensor(&example.points, [1, n, 6], device);
+    let positions = float_tensor(&example.anchors, [1, a, 3], device);
+    let kinds = int_tensor(&example.kinds(), [1, a], device);
+    let embeddings = model.forward(points, positions, kinds).reshape([a, model.embed_dim()]);
+    triplet::triplet_loss(embeddings, &example.pairs, k, margin)
+}
+
+/// A model with its optimiser state and step count.
+pub struct Trainer<M: Module, C> {
+    model: Option<M>,
+    optim: ModuleOptimizer,
+    /// The model's configuration.
+    pub model_config: C,
+    /// The run's configuration.
+    pub config: TrainConfig,
+    /// Steps taken (the next step's index).
+    pub step: usize,
+    /// Every step's record.
+    pub log: Vec<StepLog>,
+    device: Device,
+}
+
+impl<M: Module, C: std::fmt::Debug> std::fmt::Debug for Trainer<M, C> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trainer").field("model_config", &self.model_config).field("config", &self.config).field("step", &self.step).finish_non_exhaustive()
+    }
+}
+
+impl<M: Module, C> Trainer<M, C> {
+    /// The model being trained.
+    pub fn model(&self) -> &M {
+        self.model.as_ref().expect("present between steps")
+    }
+
+    /// The device (with autodiff) it trains on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// One optimiser step on the loss `loss` computes; `items` is the step's token or pair
+    /// count for the throughput figure.
+    pub fn step_with(&mut self, items: usize, loss: impl FnOnce(&M, &Device) -> Tensor<1>) -> StepLog {
+        let start = Instant::now();
+        let model = self.model.take().expect("present between steps");
+        let loss = loss(&model, &self.device);
+        let value = f64::from(loss.clone().detach().into_scalar::<f32>());
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let lr = self.config.lr.at(self.step);
+        self.model = Some(self.optim.step(lr, model, grads));
+        let record = StepRecord { step: self.step, loss: value, lr, items, seconds: start.elapsed().as_secs_f64() };
+        self.step += 1;
+        self.log.push(record);
+        record
+    }
+
+    /// Whether the step just taken ends the run or a checkpoint interval.
+    fn checkpoint_due(&self) -> bool {
+        self.step == self.config.steps || (self.config.checkpoint_every > 0 && self.step % self.config.checkpoint_every == 0)
+    }
+
+    fn save_with(&self, dir: &Path, kind: ModelKind, tokenizer: Option<TokenizerMode>, model_config: &dyn Fn(&Path) -> Result<(), ModelError>) -> Result<(), ModelError> {
+        let meta = CheckpointMeta {
+            format_version: checkpoint::FORMAT_VERSION,
+            kind,
+            tokenizer,
+            step: self.step,
+            seed: self.config.seed,
+            log: self.log.clone(),
+        };
+        checkpoint::write_atomically(dir, |tmp| {
+            checkpoint::write_json(&tmp.join("checkpoint.json"), &meta)?;
+            model_config(&tmp.join("config.json"))?;
+            let train = tmp.join("train.json");
+            self.config.save(&train).map_err(|e| ModelError::io(&train, e))?;
+            let weights = tmp.join("model.bpk");
+            self.model().clone().save_file(&weights).map_err(|e| record_error(&weights, e))?;
+            let optim = tmp.join("optimizer.bpk");
+            self.optim.save(&optim).map_err(|e| record_error(&optim, e))
+        })
+    }
+}
+
+fn save_config(config: &impl Config, path: &Path) -> Result<(), ModelError> {
+    config.save(path).map_err(|e| ModelError::io(path, e))
+}
+
+fn load_config<C: Config>(path: &Path) -> Result<C, ModelError> {
+    C::load(path).map_err(|e| ModelError::Checkpoint { path: path.to_owned(), message: e.to_string() })
+}
+
+fn load_optimizer(dir: &Path, config: &TrainConfig) -> Result<ModuleOptimizer, ModelError> {
+    let path = dir.join("optimizer.bpk");
+    config.optimizer().load(&path).map_err(|e| record_error(&path, e))
+}
+
+/// Stage I training.
+pub type AnchorTrainer = Trainer<AnchorModel, AnchorModelConfig>;
+
+impl AnchorTrainer {
+    /// A fresh model on `device` (an autodiff device) initialised with `config.seed`.
+    pub fn new(model_config: AnchorModelConfig, vocab: Vocab, config: TrainConfig, device: &Device) -> Self {
+        let model = crate::init_seeded(device, config.seed, || model_config.init(device));
+        let _ = vocab;
+        Self { model: Some(model), optim: config.optimizer(), model_config, config, step: 0, log: Vec::new(), device: device.clone() }
+    }
+
+    /// Resumes from a checkpoint directory (weights, optimiser state, step and log).
+    ///
+    /// # Errors
+    /// See [`load_anchor_model`]; a missing optimiser state is an error too.
+    pub fn resume(dir: &Path, device: &Device) -> Result<(Self, Vocab), ModelError> {
+        let (model, model_config, vocab, meta) = load_anchor_model(dir, device)?;
+        let config: TrainConfig = load_config(&dir.join("train.json"))?;
+        let optim = load_optimizer(dir, &config)?;
+        let trainer = Self { model: Some(model), optim, model_config, config, step: meta.step, log: meta.log, device: device.clone() };
+        Ok((trainer, vocab))
+    }
+
+    /// One step on `batch`.
+    pub fn step(&mut self, batch: &TokenBatch) -> StepLog {
+        self.step_with(batch.batch * batch.len, |model, device| anchor_loss(model, batch, device))
+    }
+
+    /// Trains until `config.steps`, calling `observe` after every step (for example
+    /// [`Progress::observe`]). Examples are taken in [`epoch_order`], `batch_size` at a time
+    /// (the last batch of an epoch may be smaller). With a `checkpoint` directory, a checkpoint
+    /// is written every `config.checkpoint_every` steps and at the end.
+    ///
+    /// # Errors
+    /// [`ModelError::Io`] if a checkpoint cannot be written.
+    ///
+    /// # Panics
+    /// If `examples` is empty.
+    pub fn train(&mut self, examples: &[AnchorExample], vocab: Vocab, checkpoint: Option<&Path>, observe: &mut dyn FnMut(&StepLog)) -> Result<(), ModelError> {
+        assert!(!examples.is_empty(), "training needs examples");
+        let per_epoch = examples.len().div_ceil(self.config.batch_size);
+        while self.step < self.config.steps {
+            let (epoch, slot) = (self.step / per_epoch, self.step % per_epoch);
+            let order = epoch_order(examples.len(), self.config.seed, epoch);
+            let end = ((slot + 1) * self.config.batch_size).min(examples.len());
+            let chosen: Vec<&AnchorExample> = order[slot * self.config.batch_size..end].iter().map(|&i| &examples[i]).collect();
+            let record = self.step(&TokenBatch::new(&chosen, vocab));
+            observe(&record);
+            if let Some(dir) = checkpoint.filter(|_| self.checkpoint_due()) {
+                self.save(dir, vocab)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes a checkpoint (see [`checkpoint`](crate::checkpoint)).
+    ///
+    /// # Errors
+    /// [`ModelError::Io`] naming the file that failed.
+    pub fn save(&self, dir: &Path, vocab: Vocab) -> Result<(), ModelError> {
+        self.save_with(dir, ModelKind::Anchors, Some(TokenizerMode::of(vocab)), &|p| save_config(&self.model_config, p))
+    }
+}
+
+/// Loads a Stage I checkpoint's model (without optimiser state) onto `device`.
+///
+/// # Errors
+/// [`ModelError::FormatVersion`] for a checkpoint of another format version,
+/// [`ModelError::Checkpoint`] for one that does not parse or does not fit its config.
+pub fn load_anchor_model(dir: &Path, device: &Device) -> Result<(AnchorModel, AnchorModelConfig, Vocab, CheckpointMeta), ModelError> {
+    let meta = checkpoint::read_meta(dir, ModelKind::Anchors)?;
+    let meta_path = dir.join("checkpoint.json");
+    let vocab = meta
+        .tokenizer
+        .as_ref()
+        .and_then(TokenizerMode::vocab)
+        .ok_or_else(|| ModelError::Checkpoint { path: meta_path.clone(), message: "no known tokenizer mode".into() })?;
+    let config: AnchorModelConfig = load_config(&dir.join("config.json"))?;
+    if config.decoder.vocab_size != vocab.size() as usize {
+        return Err(ModelError::Checkpoint {
+            path: meta_path,
+            message: format!("the decoder has {} tokens but the tokenizer `{}` has {}", config.decoder.vocab_size, vocab.layout, vocab.size()),
+        });
+    }
+    let weights = dir.join("model.bpk");
+    let model = config.init(device).try_load_file(&weights).map_err(|e| record_error(&weights, e))?;
+    Ok((model, config, vocab, meta))
+}
+
+/// Stage II training.
+pub type LinkTrainer = Trainer<LinkModel, LinkModelConfig>;
+
+impl LinkTrainer {
+    /// A fresh model on `device` (an autodiff device) initialised with `config.seed`.
+    pub fn new(model_config: LinkModelConfig, config: TrainConfig, device: &Device) -> Self {
+        let model = crate::init_seeded(device, config.seed, || model_config.init(device));
+        Self { model: Some(model), optim: config.optimizer(), model_config, config, step: 0, log: Vec::new(), device: device.clone() }
+    }
+
+    /// Resumes from a checkpoint directory.
+    ///
+    /// # Errors
+    /// See [`load_link_model`].
+    pub fn resume(dir: &Path, device: &Device) -> Result<Self, ModelError> {
+        let (model, model_config, meta) = load_link_model(dir, device)?;
+        let config: TrainConfig = load_config(&dir.join("train.json"))?;
+        let optim = load_optimizer(dir, &config)?;
+        Ok(Self { model: Some(model), optim, model_config, config, step: meta.step, log: meta.log, device: device.clone() })
+    }
+
+    /// One step on one mesh at epoch `epoch` of `schedule`.
+    pub fn step(&mut self, example: &LinkExample, schedule: &TripletSchedule, epoch: usize) -> StepLog {
+        let (k, margin) = (schedule.k(epoch), schedule.margin(epoch));
+        self.step_with(example.pairs.len(), |model, device| link_loss(model, example, k, margin, device))
+    }
+
+    /// Trains until `config.steps`, one mesh per step in [`epoch_order`], checkpointing as
+    /// [`AnchorTrainer::train`] does.
+    ///
+    /// # Errors
+    /// [`ModelError::Io`] if a checkpoint cannot be written.
+    ///
+    /// # Panics
+    /// If `examples` is empty.
+    pub fn train(&mut self, examples: &[LinkExample], schedule: &TripletSchedule, checkpoint: Option<&Path>, observe: &mut dyn FnMut(&StepLog)) -> Result<(), ModelError> {
+        assert!(!examples.is_empty(), "training needs examples");
+        while self.step < self.config.steps {
+            let (epoch, slot) = (self.step / examples.len(), self.step % examples.len());
+            let i = epoch_order(examples.len(), self.config.seed, epoch)[slot];
+            let record = self.step(&examples[i], schedule, epoch);
+            observe(&record);
+            if let Some(dir) = checkpoint.filter(|_| self.checkpoint_due()) {
+                self.save(dir)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes a checkpoint.
+    ///
+    /// # Errors
+    /// [`ModelError::Io`] naming the file that failed.
+    pub fn save(&self, dir: &Path) -> Result<(), ModelError> {
+        self.save_with(dir, ModelKind::Links, None, &|p| save_config(&self.model_config, p))
+    }
+}
+
+/// Loads a Stage II checkpoint's model onto `device`.
+///
+/// # Errors
+/// As [`load_anchor_model`].
+pub fn load_link_model(dir: &Path, device: &Device) -> Result<(LinkModel, LinkModelConfig, CheckpointMeta), ModelError> {
+    let meta = checkpoint::read_meta(dir, ModelKind::Links)?;
+    let config: LinkModelConfig = load_config(&dir.join("config.json"))?;
+    let weights = dir.join("model.bpk");
+    let model = config.init(device).try_load_file(&weights).map_err(|e| record_error(&weights, e))?;
+    Ok((model, config, meta))
+}
+
+/// Unit embeddings `[anchors, d]` (row-major) of a link example, without autodiff.
+pub fn embed(model: &LinkModel, example: &LinkExample, device: &Device) -> Vec<f32> {
+    let n = example.points.len() / 6;
+    let a = example.anchors.len() / 3;
+    let e = model.forward(
+        float_tensor(&example.points, [1, n, 6], device),
+        float_tensor(&example.anchors, [1, a, 3], device),
+        int_tensor(&example.kinds(), [1, a], device),
+    );
+    crate::to_vec(e)
+}
+
+/// A progress bar for a training run (on stderr): step, loss, learning rate, items per second
+/// and the time left. Pass `|r| progress.observe(r)` to `train`.
+#[derive(Debug)]
+pub struct Progress {
+    bar: indicatif::ProgressBar,
+    unit: &'static str,
+}
+
+impl Progress {
+    /// A bar for `total` steps that starts at `done` (a resumed run); `unit` names what a step
+    /// counts (`"tokens"` or `"pairs"`).
+    pub fn new(total: usize, done: usize, unit: &'static str) -> Self {
+        let bar = indicatif::ProgressBar::new(total as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  ETA {eta}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar.set_position(done as u64);
+        Self { bar, unit }
+    }
+
+    /// Advances the bar by one step's record.
+    pub fn observe(&self, record: &StepLog) {
+        let rate = record.items as f64 / record.seconds.max(1e-9);
+        self.bar.set_message(format!("loss {:.4}  lr {:.2e}  {rate:.0} {}/s", record.loss, record.lr, self.unit));
+        self.bar.inc(1);
+    }
+
+    /// Closes the bar, leaving its last line.
+    pub fn finish(&self) {
+        self.bar.finish();
+    }
+}

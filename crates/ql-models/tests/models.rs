@@ -1,0 +1,263 @@
+//! The model tests of issue #7: causality of the hourglass, KV-cache parity, overfitting of
+//! both stages on four small generator meshes, and checkpoints. All on the default CPU backend
+//! (flex), seeded. Backend parity lives in the workspace's `tests` crate, which builds this
+//! crate with every backend.
+
+use burn::module::Module;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+use ql_mesh::PolyMesh;
+use ql_mesh::generators::{BoxParams, CylinderParams, TorusParams, box_mesh, cylinder, torus};
+use ql_models::checkpoint::{FORMAT_VERSION, read_meta, ModelKind};
+use ql_models::data::{AnchorExample, LinkExample, TokenBatch, frame};
+use ql_models::hourglass::HourglassConfig;
+use ql_models::train::embed;
+use ql_models::{
+    AnchorModelConfig, AnchorTrainer, Backend, LinkModelConfig, LinkTrainer, LrSchedule, ModelError, PointEncoderConfig, SamplerConfig,
+    TrainConfig, TripletSchedule, generate, init_seeded, load_anchor_model, to_vec, triplet,
+};
+use ql_token::Vocab;
+
+fn device() -> Device {
+    Backend::Flex.device().expect("flex is the default feature")
+}
+
+/// A small model for the structural tests: 1-1-1 blocks of width 32.
+fn small_config(vocab: Vocab) -> AnchorModelConfig {
+    let encoder = PointEncoderConfig::new(32, 8, 2, 64, 1, 64);
+    let decoder = HourglassConfig::new(vocab.size() as usize, 32, 2, 64, [1, 2, 1], 32, 128);
+    AnchorModelConfig::new(encoder, decoder)
+}
+
+fn random_tokens(n: usize, vocab: Vocab, seed: u64) -> Vec<i64> {
+    let mut rng = ql_mesh::Rng::seed_from_u64(seed);
+    (0..n).map(|_| rng.below(u64::from(vocab.size())) as i64).collect()
+}
+
+fn random_points(n: usize, seed: u64) -> Vec<f32> {
+    let mut rng = ql_mesh::Rng::seed_from_u64(seed);
+    (0..6 * n).map(|_| (rng.next_f64() * 2.0 - 1.0) as f32).collect()
+}
+
+fn tokens_tensor(ids: &[i64], device: &Device) -> Tensor<2, Int> {
+    Tensor::from_data(TensorData::new(ids.to_vec(), [1, ids.len()]), device)
+}
+
+fn points_tensor(points: &[f32], device: &Device) -> Tensor<3> {
+    Tensor::from_data(TensorData::new(points.to_vec(), [1, points.len() / 6, 6]), device)
+}
+
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+#[test]
+fn hourglass_is_causal_at_every_length_mod_3() {
+    let device = device();
+    let vocab = Vocab::default();
+    let model = init_seeded(&device, 1, || small_config(vocab).init(&device));
+    let points = random_points(64, 2);
+    let context = model.context(points_tensor(&points, &device), None);
+    let v = vocab.size() as usize;
+    for len in [9usize, 10, 11] {
+        let tokens = random_tokens(len, vocab, len as u64);
+        let base = to_vec(model.decoder.forward(tokens_tensor(&tokens, &device), &context));
+        for t in 0..len {
+            let mut perturbed = tokens.clone();
+            perturbed[t] = (perturbed[t] + 17) % i64::from(vocab.size());
+            let out = to_vec(model.decoder.forward(tokens_tensor(&perturbed, &device), &context));
+            let before = max_abs_diff(&base[..t * v], &out[..t * v]);
+            assert!(before <= 1e-6, "length {len}: changing token {t} changed earlier logits by {before}");
+            let at = max_abs_diff(&base[t * v..(t + 1) * v], &out[t * v..(t + 1) * v]);
+            assert!(at > 1e-4, "length {len}: changing token {t} did not change its own row ({at})");
+        }
+    }
+}
+
+#[test]
+fn kv_cached_decoding_matches_the_full_forward_pass() {
+    let device = device();
+    let vocab = Vocab::default();
+    let model = init_seeded(&device, 3, || small_config(vocab).init(&device));
+    let context = model.context(points_tensor(&random_points(64, 4), &device), None);
+    let tokens = random_tokens(20, vocab, 5);
+    let full = to_vec(model.decoder.forward(tokens_tensor(&tokens, &device), &context));
+    let v = vocab.size() as usize;
+    let mut state = model.start(1, &device);
+    for (t, &id) in tokens.iter().enumerate() {
+        let step = to_vec(model.decoder.step(tokens_tensor(&[id], &device), &context, &mut state));
+        let diff = max_abs_diff(&step, &full[t * v..(t + 1) * v]);
+        assert!(diff < 1e-4, "token {t}: cached logits differ from the full pass by {diff}");
+    }
+}
+
+/// The four overfitting meshes: a cube, a 2×1×1 box, a hexagonal prism and a 6×3 torus, each
+/// normalised to [-1, 1]^3.
+fn four_meshes() -> Vec<(String, PolyMesh)> {
+    let meshes = vec![
+        ("cube", box_mesh(&BoxParams { size: [1.0; 3], segments: [1, 1, 1] })),
+        ("box-2x1x1", box_mesh(&BoxParams { size: [2.0, 1.0, 1.0], segments: [2, 1, 1] })),
+        ("prism-6", cylinder(&CylinderParams { radius: 1.0, height: 1.5, radial: 6, rings: 1 })),
+        ("torus-6x3", torus(&TorusParams { major_radius: 1.0, minor_radius: 0.35, major_segments: 6, minor_segments: 3 })),
+    ];
+    meshes.into_iter().map(|(n, m)| (n.to_owned(), ql_mesh::normalize(&m.expect("generator")).expect("normalise").0)).collect()
+}
+
+/// Points per cloud in the overfitting tests (the tiny preset's 2,048 would only slow them).
+const TEST_POINTS: usize = 512;
+
+#[test]
+fn tiny_anchor_model_memorises_four_meshes_and_regenerates_them_greedily() {
+    let vocab = Vocab::default();
+    let device = device().autodiff();
+    let model_config = AnchorModelConfig::tiny(vocab.size() as usize);
+    let examples: Vec<AnchorExample> = four_meshes()
+        .iter()
+        .map(|(name, mesh)| AnchorExample::from_mesh(name, mesh, vocab, TEST_POINTS, 7, model_config.decoder.max_tokens).expect("example"))
+        .collect();
+    let lr = LrSchedule::new().with_lr(1e-3).with_warmup(10).with_cycle(10_000);
+    let config = TrainConfig::new(600).with_lr(lr).with_seed(11);
+    let mut trainer = AnchorTrainer::new(model_config, vocab, config, &device);
+    let all: Vec<&AnchorExample> = examples.iter().collect();
+    let batch = TokenBatch::new(&all, vocab);
+    let mut loss = f64::INFINITY;
+    while trainer.step < trainer.config.steps && loss >= 0.02 {
+        loss = trainer.step(&batch).loss;
+    }
+    eprintln!("anchors: loss {loss:.4} after {} steps", trainer.step);
+    assert!(loss < 0.05, "the tiny model did not memorise four sequences: loss {loss} after {} steps", trainer.step);
+    let model = trainer.model().valid();
+    let inner = device.clone().inner();
+    for e in &examples {
+        let out = generate(&model, &e.points, None, vocab, &SamplerConfig::greedy(), &inner).expect("decodes");
+        assert!(out.finished, "{}: no <eos>", e.name);
+        assert_eq!(out.tokens, e.tokens, "{}: greedy decoding did not regenerate the sequence", e.name);
+    }
+    // The cache-free reference decoder gives the same sequence.
+    let e = &examples[0];
+    let out = generate(&model, &e.points, None, vocab, &SamplerConfig::greedy().with_cache(false), &inner).expect("decodes");
+    assert_eq!(out.tokens, e.tokens);
+}
+
+#[test]
+fn tiny_link_encoder_separates_the_faces_of_four_meshes() {
+    let device = device().autodiff();
+    let model_config = LinkModelConfig::tiny();
+    let schedule = TripletSchedule::new().with_margin_warmup(20);
+    let examples: Vec<LinkExample> =
+        four_meshes().iter().map(|(name, mesh)| LinkExample::from_mesh(name, mesh, TEST_POINTS, 5, schedule.candidates).expect("example")).collect();
+    let lr = LrSchedule::new().with_lr(1e-3).with_warmup(10).with_cycle(10_000);
+    let mut trainer = LinkTrainer::new(model_config, TrainConfig::new(800).with_lr(lr).with_seed(13), &device);
+    let inner = device.clone().inner();
+    let separated = |trainer: &LinkTrainer| {
+        let model = trainer.model().valid();
+        examples
+            .iter()
+            .map(|e| triplet::separation(&embed(&model, e, &inner), model.embed_dim(), e.n_vertices, &e.faces))
+            .fold(1.0f64, f64::min)
+    };
+    let mut worst = 0.0;
+    while trainer.step < trainer.config.steps {
+        let epoch = trainer.step / examples.len();
+        let i = ql_models::train::epoch_order(examples.len(), 13, epoch)[trainer.step % examples.len()];
+        trainer.step(&examples[i], &schedule, epoch);
+        if trainer.step % 20 == 0 {
+            worst = separated(&trainer);
+            if worst == 1.0 {
+                break;
+            }
+        }
+    }
+    eprintln!("links: separation {worst} after {} steps", trainer.step);
+    assert_eq!(worst, 1.0, "after {} steps only {:.3} of the (centroid, vertex) pairs beat their hardest negative", trainer.step, worst);
+}
+
+#[test]
+fn checkpoints_round_trip_bit_exactly_and_resume_the_same_run() {
+    let vocab = Vocab::default();
+    let device = device().autodiff();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let meshes = four_meshes();
+    let config = small_config(vocab);
+    let examples: Vec<AnchorExample> =
+        meshes.iter().map(|(n, m)| AnchorExample::from_mesh(n, m, vocab, 64, 1, 128).expect("example")).collect();
+    let train = TrainConfig::new(4).with_batch_size(2).with_lr(LrSchedule::new().with_lr(1e-3).with_warmup(2));
+
+    let mut straight = AnchorTrainer::new(config.clone(), vocab, train.clone(), &device);
+    straight.train(&examples, vocab, None, &mut |_| {}).expect("train");
+
+    let mut first = AnchorTrainer::new(config, vocab, TrainConfig { steps: 2, ..train.clone() }, &device);
+    let ckpt = dir.path().join("run");
+    // The run checkpoints at its end.
+    first.train(&examples, vocab, Some(&ckpt), &mut |_| {}).expect("train and checkpoint");
+
+    // Weights: loading gives the same logits bit for bit, and saving again the same bytes.
+    let inner = device.clone().inner();
+    let (loaded, _, loaded_vocab, meta) = load_anchor_model(&ckpt, &inner).expect("load");
+    assert_eq!((loaded_vocab, meta.step, meta.format_version), (vocab, 2, FORMAT_VERSION));
+    let e = &examples[0];
+    let ids: Vec<i64> = e.tokens.iter().map(|&t| i64::from(t)).collect();
+    let logits = |m: &ql_models::AnchorModel| to_vec(m.forward(points_tensor(&e.points, &inner), None, tokens_tensor(&ids, &inner)));
+    assert_eq!(logits(&loaded), logits(&first.model().valid()), "reloaded weights give other logits");
+    loaded.clone().save_file(dir.path().join("again.bpk")).expect("save again");
+    assert_eq!(std::fs::read(ckpt.join("model.bpk")).unwrap(), std::fs::read(dir.path().join("again.bpk")).unwrap());
+
+    // Resuming continues the same run: the same losses as training straight through.
+    let (mut resumed, _) = AnchorTrainer::resume(&ckpt, &device).expect("resume");
+    resumed.config.steps = 4;
+    resumed.train(&examples, vocab, None, &mut |_| {}).expect("train");
+    for (a, b) in resumed.log.iter().zip(&straight.log) {
+        assert!((a.loss - b.loss).abs() < 1e-5, "step {}: resumed loss {} vs {}", a.step, a.loss, b.loss);
+    }
+    assert_eq!(resumed.log.len(), 4);
+
+    // Another format version is refused, with how to regenerate it.
+    let meta_path = ckpt.join("checkpoint.json");
+    let text = std::fs::read_to_string(&meta_path).unwrap();
+    std::fs::write(&meta_path, text.replace(&format!("\"format_version\": {FORMAT_VERSION}"), "\"format_version\": 0")).unwrap();
+    let err = read_meta(&ckpt, ModelKind::Anchors).unwrap_err();
+    assert!(matches!(err, ModelError::FormatVersion { found: 0, .. }), "{err}");
+    let message = err.to_string();
+    assert!(message.contains("checkpoint.json") && message.contains("regenerate") && message.contains("cargo xtask train"), "{message}");
+    let err = load_anchor_model(&ckpt, &inner).unwrap_err();
+    assert!(matches!(err, ModelError::FormatVersion { .. }), "{err}");
+}
+
+#[test]
+fn sampling_obeys_the_grammar_and_the_seed() {
+    let vocab = Vocab::default();
+    let device = device();
+    let model = init_seeded(&device, 9, || small_config(vocab).init(&device));
+    let points = random_points(64, 8);
+    let config = SamplerConfig::new().with_seed(4).with_max_tokens(Some(60));
+    let a = generate(&model, &points, None, vocab, &config, &device).expect("an untrained model still decodes");
+    let b = generate(&model, &points, None, vocab, &config, &device).expect("decodes");
+    assert_eq!(a, Generated { seconds: a.seconds, ..b });
+    assert!(a.tokens.len() <= 60 && a.finished, "the point limit closes the sequence in time: {} tokens", a.tokens.len());
+    assert_eq!(frame(&a.ids, vocab), a.tokens);
+    let cached = a;
+    let uncached = generate(&model, &points, None, vocab, &config.clone().with_cache(false), &device).expect("decodes");
+    assert_eq!(cached.tokens, uncached.tokens, "cached and cache-free sampling draw the same tokens");
+}
+
+use ql_models::Generated;
+
+#[test]
+fn topology_conditioning_and_sampled_queries_shape_the_context() {
+    let vocab = Vocab::default();
+    let device = device();
+    let config = AnchorModelConfig { topology: true, ..small_config(vocab) };
+    let model = init_seeded(&device, 17, || config.init(&device));
+    let points = points_tensor(&random_points(64, 3), &device);
+    let tokens = tokens_tensor(&random_tokens(9, vocab, 1), &device);
+    let t = |v: f32| Tensor::<2>::from_data(TensorData::new(vec![v], [1, 1]), &device);
+    let a = to_vec(model.forward(points.clone(), Some(t(12.0 / 500.0)), tokens.clone()));
+    let b = to_vec(model.forward(points.clone(), Some(t(300.0 / 500.0)), tokens));
+    assert!(max_abs_diff(&a, &b) > 1e-5, "the topology input must reach the logits");
+
+    // The adaptive encoder: one output token per given query index.
+    let encoder = init_seeded(&device, 18, || PointEncoderConfig::new(32, 8, 2, 64, 1, 64).with_queries(ql_models::QueryMode::Sampled).init(&device));
+    let index = Tensor::<2, Int>::from_data(TensorData::new(vec![0i64, 5, 9, 40, 63], [1, 5]), &device);
+    assert_eq!(encoder.forward(points, Some(index)).dims(), [1, 5, 32]);
+}

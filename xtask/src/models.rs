@@ -1,0 +1,95 @@
+//! `cargo xtask bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]`: training and
+//! decoding throughput of ql-models' tiny preset on each backend, beside the same architecture
+//! in PyTorch on CPU (`benches/python/torch_models.py`, in its own venv), into the `models`
+//! section of `docs/BENCHMARKS.md`.
+//!
+//! The `models-bench` example is built in release mode; `--dev` instead takes the copy that
+//! `cargo test --workspace` builds (dependencies, burn included, at opt-level 2 with debug
+//! assertions), which costs no second build of burn.
+
+use std::process::Command;
+
+use anyhow::{Context, Result, ensure};
+
+use crate::bench::{json_number, machine, python_env, root, target_dir, update_section};
+
+pub fn run(args: &[&str]) -> Result<()> {
+    let mut backends = vec!["flex", "ndarray", "wgpu"];
+    let mut python = true;
+    let mut dev = false;
+    let mut it = args.iter();
+    while let Some(&a) = it.next() {
+        match a {
+            "--backends" => backends = it.next().context("--backends LIST")?.split(',').collect(),
+            "--no-python" => python = false,
+            "--dev" => dev = true,
+            _ => anyhow::bail!("usage: cargo xtask bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]"),
+        }
+    }
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    // `cargo test --workspace --no-run` builds every example with the tests' feature set, so the
+    // dev copy reuses the test build instead of resolving features anew.
+    let build: &[&str] = if dev {
+        &["test", "--workspace", "--no-run"]
+    } else {
+        &["build", "--release", "-p", "ql-benches", "--example", "models-bench"]
+    };
+    let ok = Command::new(&cargo).args(build).current_dir(root()).status()?.success();
+    ensure!(ok, "building models-bench failed");
+    let bin = target_dir().join(if dev { "debug" } else { "release" }).join("examples/models-bench");
+    let profile = if dev { "dev profile: dependencies at opt-level 2 with debug assertions, as `cargo test --workspace` builds them" } else { "release" };
+    let mut rows = Vec::new();
+    for backend in backends {
+        // wgpu on lavapipe takes seconds per step; two timed steps keep the run in minutes.
+        let steps = if backend == "wgpu" { "2" } else { "3" };
+        let (decode, uncached) = if backend == "wgpu" { ("64", "16") } else { ("512", "128") };
+        println!("models-bench --backend {backend}");
+        let out = Command::new(&bin)
+            .args(["--backend", backend, "--train-steps", steps, "--decode-tokens", decode, "--uncached-tokens", uncached])
+            .env("CUBECL_AUTOTUNE_LEVEL", "minimal")
+            .output()?;
+        ensure!(out.status.success(), "models-bench --backend {backend} failed: {}", String::from_utf8_lossy(&out.stderr));
+        let json = String::from_utf8(out.stdout)?;
+        println!("{json}");
+        rows.push((format!("burn {backend}"), json));
+    }
+    if python {
+        let py = python_env("xtask-venv-torch", &["torch", "numpy"])?;
+        let script = root().join("benches/python/torch_models.py");
+        let out = Command::new(py).arg(&script).arg("2").output()?;
+        ensure!(out.status.success(), "torch_models.py failed: {}", String::from_utf8_lossy(&out.stderr));
+        let json = String::from_utf8(out.stdout)?;
+        println!("{json}");
+        rows.push(("PyTorch CPU (2 threads)".to_string(), json));
+    }
+    let num = |json: &str, key: &str| json_number(json, key);
+    let fmt = |v: Option<f64>, digits: usize| v.map_or("–".to_string(), |v| format!("{v:.digits$}"));
+    let torch_tps = rows.iter().find(|(n, _)| n.starts_with("PyTorch")).and_then(|(_, j)| num(j, "train_tokens_per_s"));
+    let mut table = String::from(
+        "| backend | parameters | first step (s) | training s/step | training tokens/s | × PyTorch | decoding tokens/s, KV cache | decoding tokens/s, no cache |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for (name, j) in &rows {
+        let tps = num(j, "train_tokens_per_s");
+        let ratio = match (torch_tps, tps) {
+            (Some(t), Some(b)) => format!("{:.2}", t / b),
+            _ => "–".into(),
+        };
+        table.push_str(&format!(
+            "| {name} | {} | {} | {} | {} | {ratio} | {} | {} |\n",
+            fmt(num(j, "params"), 0),
+            fmt(num(j, "warmup_step_s"), 1),
+            fmt(num(j, "train_step_s"), 2),
+            fmt(tps, 0),
+            fmt(num(j, "decode_cached_tokens_per_s"), 0),
+            fmt(num(j, "decode_uncached_tokens_per_s"), 0),
+        ));
+    }
+    let body = format!(
+        "Machine: {}. Command: `cargo xtask bench models{}` ({profile} `models-bench`; tiny preset: 2,048 points, \
+         batch 4 × 512 tokens, AdamW; decoding batch 1 with the logits read back per token; \
+         `CUBECL_AUTOTUNE_LEVEL=minimal`). \"× PyTorch\" is how many times PyTorch's training throughput exceeds burn's.\n\n{table}\n",
+        machine(),
+        if dev { " --dev" } else { "" },
+    );
+    update_section("models", &body)
+}
