@@ -85,7 +85,7 @@ pub fn run(args: &[&str]) -> Result<()> {
         ));
     }
     let body = format!(
-        "Machine: {}. Command: `cargo xtask bench models{}` ({profile} `models-bench`; tiny preset: 2,048 points, \
+        "Machine: {}. Command: `cargo xtask bench models{}` (the `models-bench` example, {profile}; tiny preset: 2,048 points, \
          batch 4 × 512 tokens, AdamW; decoding batch 1 with the logits read back per token; \
          `CUBECL_AUTOTUNE_LEVEL=minimal`). \"× PyTorch\" is how many times PyTorch's training throughput exceeds burn's.\n\n{table}\n",
         machine(),
