@@ -157,17 +157,22 @@ impl Attention {
         self.output.forward(Self::merge(weights.matmul(v)))
     }
 
+    /// Queries, keys and values of `x` split into heads, queries and keys rotated by `rope`.
+    fn self_qkv(&self, x: Tensor<3>, rope: Option<&Rope>) -> (Tensor<4>, Tensor<4>, Tensor<4>) {
+        let q = self.split(self.query.forward(x.clone()));
+        let k = self.split(self.key.forward(x.clone()));
+        let v = self.split(self.value.forward(x));
+        match rope {
+            Some(rope) => (rope.apply(q), rope.apply(k), v),
+            None => (q, k, v),
+        }
+    }
+
     /// Self-attention over a whole sequence; `causal` hides later tokens, `rope` (tables for
     /// positions `0..tokens`) rotates queries and keys.
     pub fn forward_self(&self, x: Tensor<3>, rope: Option<&Rope>, causal: bool) -> Tensor<3> {
         let [b, t, _] = x.dims();
-        let mut q = self.split(self.query.forward(x.clone()));
-        let mut k = self.split(self.key.forward(x.clone()));
-        let v = self.split(self.value.forward(x));
-        if let Some(rope) = rope {
-            q = rope.apply(q);
-            k = rope.apply(k);
-        }
+        let (q, k, v) = self.self_qkv(x, rope);
         let mask = causal.then(|| {
             Tensor::<2, Bool>::tril_mask([t, t], 0, &q.device())
                 .reshape([1, 1, t, t])
@@ -179,13 +184,7 @@ impl Attention {
     /// One decoding step of causal self-attention: `x` is `[batch, 1, width]`, `rope` holds the
     /// table of the token's position, and `cache` the earlier tokens' keys and values.
     pub fn step_self(&self, x: Tensor<3>, rope: Option<&Rope>, cache: &mut KvCache) -> Tensor<3> {
-        let mut q = self.split(self.query.forward(x.clone()));
-        let mut k = self.split(self.key.forward(x.clone()));
-        let v = self.split(self.value.forward(x));
-        if let Some(rope) = rope {
-            q = rope.apply(q);
-            k = rope.apply(k);
-        }
+        let (q, k, v) = self.self_qkv(x, rope);
         let (k, v) = cache.append(k, v);
         self.attend(q, k, v, None)
     }
