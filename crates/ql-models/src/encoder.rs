@@ -101,11 +101,9 @@ pub struct PointEncoder {
 impl PointEncoder {
     /// Projected per-point features of `points` (`[batch, n, 6]`: position, then normal).
     fn embed(&self, points: Tensor<3>) -> Tensor<3> {
-        let [b, n, _] = points.dims();
         let xyz = points.clone().narrow(2, 0, 3);
         let normals = points.narrow(2, 3, 3);
         let features = Tensor::cat(vec![fourier_features(xyz, self.n_freqs), normals], 2);
-        let _ = (b, n);
         self.input.forward(features)
     }
 
