@@ -3,14 +3,17 @@
 //! `--dev`, takes the copy `cargo test --workspace` builds: dependencies at opt-level 2).
 //!
 //! ```text
-//! models-bench --backend flex|ndarray|wgpu [--train-steps N] [--decode-tokens N] [--uncached-tokens N]
+//! models-bench --backend flex|ndarray|wgpu [--train-steps N] [--decode-tokens N] [--long-tokens N] [--uncached-tokens N]
 //! ```
 //!
 //! - Training: the tiny [`AnchorModelConfig`] (2,048 points per cloud), batch 4 × 512 tokens,
 //!   one untimed warm-up step (on wgpu it compiles the kernels), then `N` timed AdamW steps.
-//! - Decoding, batch 1: `--decode-tokens` steps through the KV-cached hourglass and
-//!   `--uncached-tokens` steps by a full forward pass over the prefix, each reading the logits
-//!   back to the host as sampling does (the token fed is fixed, so the figure is the model's).
+//! - Decoding, batch 1: `--decode-tokens` steps through the host decoder ([`HostHourglass`],
+//!   sampling's default; with all logits, and with only one axis's logits as under the
+//!   grammar's mask) and through the KV-cached tensor step on the device, `--long-tokens`
+//!   masked host steps (a whole tiny-preset sequence), and `--uncached-tokens` steps by a full
+//!   forward pass over the prefix; each reads the logits back to the host as sampling does (the
+//!   tokens fed are fixed, so the figure is the model's).
 
 use std::time::Instant;
 
@@ -19,7 +22,7 @@ use ql_models::burn::module::Module;
 use ql_models::burn::tensor::{Device, Int, Tensor, TensorData};
 use ql_models::data::TokenBatch;
 use ql_models::data::AnchorExample;
-use ql_models::{AnchorModelConfig, AnchorTrainer, Backend, TrainConfig, to_vec};
+use ql_models::{AnchorModelConfig, AnchorTrainer, Backend, HostHourglass, TrainConfig, to_vec};
 use ql_token::Vocab;
 
 const BATCH: usize = 4;
@@ -28,7 +31,7 @@ const SEQ: usize = 512;
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut backend = None;
-    let (mut train_steps, mut decode_tokens, mut uncached_tokens) = (3usize, 512usize, 128usize);
+    let (mut train_steps, mut decode_tokens, mut long_tokens, mut uncached_tokens) = (3usize, 512usize, 3000usize, 128usize);
     let mut it = args.iter();
     while let Some(a) = it.next() {
         let mut value = || it.next().context("a flag without its value");
@@ -36,6 +39,7 @@ fn main() -> Result<()> {
             "--backend" => backend = Some(Backend::from_name(value()?)?),
             "--train-steps" => train_steps = value()?.parse()?,
             "--decode-tokens" => decode_tokens = value()?.parse()?,
+            "--long-tokens" => long_tokens = value()?.parse()?,
             "--uncached-tokens" => uncached_tokens = value()?.parse()?,
             other => bail!("unknown argument {other}"),
         }
@@ -85,6 +89,35 @@ fn main() -> Result<()> {
         let _ = to_vec(model.decoder.step(token(id, &device), &context, &mut state));
     }
     let cached_tps = decode_tokens as f64 / start.elapsed().as_secs_f64();
+    let host_start = Instant::now();
+    let host = HostHourglass::new(&model.decoder);
+    let host_setup_s = host_start.elapsed().as_secs_f64();
+    // `masked`: as sampling runs it, only the logits the grammar allows, here one axis's 1,024
+    // coordinate ids in turn (what it allows inside a point).
+    let v = vocab.size() as usize;
+    let masks: Vec<Vec<bool>> = (0..3).map(|axis| (0..v).map(|id| id / 1024 == axis).collect()).collect();
+    let host_run = |n: usize, masked: bool| -> Result<f64> {
+        let mut state = host.start(&context)?;
+        let start = Instant::now();
+        for t in 0..n {
+            let id = if t == 0 { vocab.bos() } else { examples[0].tokens[t % SEQ] };
+            let _ = host.step_masked(id, masked.then(|| masks[t % 3].as_slice()), &mut state)?;
+        }
+        Ok(n as f64 / start.elapsed().as_secs_f64())
+    };
+    let host_tps = host_run(decode_tokens, false)?;
+    let host_masked_tps = host_run(decode_tokens, true)?;
+    let host_long_tps = host_run(long_tokens.min(host.max_tokens()), true)?;
+    // Two sequences at once, one per thread, each on one thread.
+    let two = std::thread::scope(|s| {
+        let a = s.spawn(|| host_run(decode_tokens, true));
+        let b = s.spawn(|| host_run(decode_tokens, true));
+        (a.join(), b.join())
+    });
+    let host_two_tps = match two {
+        (Ok(Ok(a)), Ok(Ok(b))) => a + b,
+        _ => bail!("a decoding thread failed"),
+    };
     let start = Instant::now();
     let mut prefix = vec![i64::from(vocab.bos())];
     for t in 0..uncached_tokens {
@@ -109,6 +142,12 @@ fn main() -> Result<()> {
         "last_loss": last_loss,
         "decode_tokens": decode_tokens,
         "decode_cached_tokens_per_s": cached_tps,
+        "decode_host_tokens_per_s": host_tps,
+        "decode_host_masked_tokens_per_s": host_masked_tps,
+        "decode_host_two_sequences_tokens_per_s": host_two_tps,
+        "host_setup_s": host_setup_s,
+        "long_tokens": long_tokens.min(host.max_tokens()),
+        "decode_host_long_tokens_per_s": host_long_tps,
         "uncached_tokens": uncached_tokens,
         "decode_uncached_tokens_per_s": uncached_tps,
     });

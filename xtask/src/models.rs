@@ -66,7 +66,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let fmt = |v: Option<f64>, digits: usize| v.map_or("–".to_string(), |v| format!("{v:.digits$}"));
     let torch_tps = rows.iter().find(|(n, _)| n.starts_with("PyTorch")).and_then(|(_, j)| num(j, "train_tokens_per_s"));
     let mut table = String::from(
-        "| backend | parameters | first step (s) | training s/step | training tokens/s | × PyTorch | decoding tokens/s, KV cache | decoding tokens/s, no cache |\n|---|---|---|---|---|---|---|---|\n",
+        "| backend | parameters | first step (s) | training s/step | training tokens/s | × PyTorch | host decoder, masked | host, all logits | host, 3,000 tokens | host, 2 sequences at once | device KV cache | no cache |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (name, j) in &rows {
         let tps = num(j, "train_tokens_per_s");
@@ -75,19 +75,27 @@ pub fn run(args: &[&str]) -> Result<()> {
             _ => "–".into(),
         };
         table.push_str(&format!(
-            "| {name} | {} | {} | {} | {} | {ratio} | {} | {} |\n",
+            "| {name} | {} | {} | {} | {} | {ratio} | {} | {} | {} | {} | {} | {} |\n",
             fmt(num(j, "params"), 0),
             fmt(num(j, "warmup_step_s"), 1),
             fmt(num(j, "train_step_s"), 2),
             fmt(tps, 0),
+            fmt(num(j, "decode_host_masked_tokens_per_s"), 0),
+            fmt(num(j, "decode_host_tokens_per_s"), 0),
+            fmt(num(j, "decode_host_long_tokens_per_s"), 0),
+            fmt(num(j, "decode_host_two_sequences_tokens_per_s"), 0),
             fmt(num(j, "decode_cached_tokens_per_s"), 0),
             fmt(num(j, "decode_uncached_tokens_per_s"), 0),
         ));
     }
     let body = format!(
         "Machine: {}. Command: `cargo xtask bench models{}` (the `models-bench` example, {profile}; tiny preset: 2,048 points, \
-         batch 4 × 512 tokens, AdamW; decoding batch 1 with the logits read back per token; \
-         `CUBECL_AUTOTUNE_LEVEL=minimal`). \"× PyTorch\" is how many times PyTorch's training throughput exceeds burn's.\n\n{table}\n",
+         batch 4 × 512 tokens, AdamW; decoding batch 1 with the logits on the host per token, in tokens/s over 512 tokens unless \
+         said; `CUBECL_AUTOTUNE_LEVEL=minimal`). \"× PyTorch\" is how many times PyTorch's training throughput exceeds burn's. \
+         Host decoder: `HostHourglass` (sampling's default; the weights read from the backend's device once), computing only \
+         one axis's logits as under the grammar's mask (\"masked\") or all of them; \"3,000 tokens\": masked, over a whole \
+         tiny-preset sequence; \"2 sequences at once\": the sum of two masked runs on two threads. \"device KV cache\": \
+         `Hourglass::step` as tensor operations on the backend; \"no cache\": a full forward pass per token.\n\n{table}\n",
         machine(),
         if dev { " --dev" } else { "" },
     );

@@ -25,7 +25,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Print counts, face arities, quad ratio, boundary and non-manifold edges, components and
-    /// the bounding box of a mesh (OBJ, PLY or OFF).
+    /// the bounding box of a mesh (OBJ, PLY, OFF or AC3D).
     Info {
         /// The mesh file.
         mesh: PathBuf,
@@ -41,7 +41,7 @@ enum Command {
         /// Second frequency (0 ≤ n ≤ m).
         #[arg(long, default_value_t = 0)]
         n: u32,
-        /// Output mesh (.obj, .ply or .off).
+        /// Output mesh (.obj, .ply, .off or .ac).
         #[arg(short, long)]
         output: PathBuf,
     },
@@ -106,7 +106,7 @@ enum Command {
     Primitive {
         #[command(subcommand)]
         kind: generate::Primitive,
-        /// Output mesh (.obj, .ply or .off); required.
+        /// Output mesh (.obj, .ply, .off or .ac); required.
         #[arg(short, long, global = true)]
         output: Option<PathBuf>,
         /// Split every quad along a random diagonal chosen with this seed (a triangulated

@@ -123,7 +123,7 @@ pub enum MeshError {
         source: std::io::Error,
     },
     /// A file extension that no reader or writer handles.
-    #[error("{}: unknown mesh format (expected .obj, .ply or .off)", path.display())]
+    #[error("{}: unknown mesh format (expected .obj, .ply, .off or .ac)", path.display())]
     UnknownFormat {
         /// The file.
         path: PathBuf,

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use nalgebra::{Point3, Vector3};
 use proptest::prelude::*;
-use ql_mesh::io::{MeshFormat, PlyEncoding, parse_mesh, read_obj, write_mesh_to, write_obj, write_off, write_ply};
+use ql_mesh::io::{MeshFormat, PlyEncoding, parse_mesh, read_obj, write_ac3d, write_mesh_to, write_obj, write_off, write_ply};
 use ql_mesh::{Location, MeshError, PolyMesh, read_mesh, write_mesh};
 
 fn fixture(name: &str) -> std::path::PathBuf {
@@ -17,6 +17,7 @@ fn written(mesh: &PolyMesh, format: MeshFormat, ply: PlyEncoding) -> Vec<u8> {
         MeshFormat::Obj => write_obj(&mut out, mesh).unwrap(),
         MeshFormat::Ply => write_ply(&mut out, mesh, ply).unwrap(),
         MeshFormat::Off => write_off(&mut out, mesh).unwrap(),
+        MeshFormat::Ac3d => write_ac3d(&mut out, mesh).unwrap(),
     }
     out
 }
@@ -56,11 +57,12 @@ proptest! {
             (MeshFormat::Ply, PlyEncoding::Ascii),
             (MeshFormat::Ply, PlyEncoding::BinaryLittleEndian),
             (MeshFormat::Off, PlyEncoding::Ascii),
+            (MeshFormat::Ac3d, PlyEncoding::Ascii),
         ] {
             let bytes = written(&mesh, format, ply);
             let back = parse_mesh(&bytes, format, p).unwrap();
-            // OFF holds no normals; everything else comes back bit for bit.
-            let expected = if format == MeshFormat::Off { mesh.clone().without_normals() } else { mesh.clone() };
+            // OFF and AC3D hold no normals; everything else comes back bit for bit.
+            let expected = if matches!(format, MeshFormat::Off | MeshFormat::Ac3d) { mesh.clone().without_normals() } else { mesh.clone() };
             prop_assert_eq!(&back, &expected, "{:?} {:?}", format, ply);
             // Writing what was read gives the same bytes again.
             prop_assert_eq!(written(&back, format, ply), written(&expected, format, ply));
@@ -70,7 +72,7 @@ proptest! {
     /// No byte string makes a reader panic: each either parses or returns a `Parse` error.
     #[test]
     fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
-        for format in [MeshFormat::Obj, MeshFormat::Ply, MeshFormat::Off] {
+        for format in [MeshFormat::Obj, MeshFormat::Ply, MeshFormat::Off, MeshFormat::Ac3d] {
             if let Err(e) = parse_mesh(&bytes, format, Path::new("noise")) {
                 prop_assert!(matches!(e, MeshError::Parse { .. }), "{e}");
             }
@@ -84,7 +86,7 @@ proptest! {
         cut in any::<proptest::sample::Index>(),
         flips in proptest::collection::vec((any::<proptest::sample::Index>(), any::<u8>()), 0..6),
     ) {
-        for (format, ply) in [(MeshFormat::Obj, PlyEncoding::Ascii), (MeshFormat::Ply, PlyEncoding::Ascii), (MeshFormat::Ply, PlyEncoding::BinaryLittleEndian), (MeshFormat::Off, PlyEncoding::Ascii)] {
+        for (format, ply) in [(MeshFormat::Obj, PlyEncoding::Ascii), (MeshFormat::Ply, PlyEncoding::Ascii), (MeshFormat::Ply, PlyEncoding::BinaryLittleEndian), (MeshFormat::Off, PlyEncoding::Ascii), (MeshFormat::Ac3d, PlyEncoding::Ascii)] {
             let mut bytes = written(&mesh, format, ply);
             for (at, b) in &flips {
                 let i = at.index(bytes.len());

@@ -95,33 +95,33 @@ impl HourglassConfig {
 /// The hourglass decoder (see the module docs).
 #[derive(Module, Debug)]
 pub struct Hourglass {
-    embedding: Embedding,
-    pre: Vec<Block>,
-    shorten: Linear,
-    short: Vec<Block>,
-    upsample: Linear,
-    post: Vec<Block>,
-    norm: LayerNorm,
-    head: Linear,
-    n_heads: usize,
-    rope_theta: f64,
-    max_tokens: usize,
+    pub(crate) embedding: Embedding,
+    pub(crate) pre: Vec<Block>,
+    pub(crate) shorten: Linear,
+    pub(crate) short: Vec<Block>,
+    pub(crate) upsample: Linear,
+    pub(crate) post: Vec<Block>,
+    pub(crate) norm: LayerNorm,
+    pub(crate) head: Linear,
+    pub(crate) n_heads: usize,
+    pub(crate) rope_theta: f64,
+    pub(crate) max_tokens: usize,
 }
 
 /// The cross-attention keys and values of one context, for every block of each level.
 #[derive(Clone, Debug)]
 pub struct DecoderContext {
-    pre: Vec<Option<(Tensor<4>, Tensor<4>)>>,
-    short: Vec<Option<(Tensor<4>, Tensor<4>)>>,
-    post: Vec<Option<(Tensor<4>, Tensor<4>)>>,
+    pub(crate) pre: Vec<Option<(Tensor<4>, Tensor<4>)>>,
+    pub(crate) short: Vec<Option<(Tensor<4>, Tensor<4>)>>,
+    pub(crate) post: Vec<Option<(Tensor<4>, Tensor<4>)>>,
 }
 
 impl Hourglass {
-    fn width(&self) -> usize {
+    pub(crate) fn width(&self) -> usize {
         self.embedding.weight.dims()[1]
     }
 
-    fn head_dim(&self) -> usize {
+    pub(crate) fn head_dim(&self) -> usize {
         self.width() / self.n_heads
     }
 

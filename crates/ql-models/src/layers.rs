@@ -28,11 +28,22 @@ pub struct Rope {
 impl Rope {
     /// Tables for `positions` (absolute positions at one hourglass level).
     pub fn new(theta: f64, head_dim: usize, positions: std::ops::Range<usize>, device: &Device) -> Self {
+        let n = positions.len();
+        let (cos, sin) = Self::tables(theta, head_dim, positions);
+        let shape = [1, 1, n, head_dim];
+        Self {
+            cos: Tensor::from_data(TensorData::new(cos, shape), device),
+            sin: Tensor::from_data(TensorData::new(sin, shape), device),
+        }
+    }
+
+    /// The raw `cos` and `sin` tables, `[positions, head_dim]` row-major (shared with the host
+    /// decoder, so both rotate by the same numbers).
+    pub fn tables(theta: f64, head_dim: usize, positions: std::ops::Range<usize>) -> (Vec<f32>, Vec<f32>) {
         assert!(head_dim % 2 == 0, "rotary positions need an even head width");
         let half = head_dim / 2;
-        let n = positions.len();
-        let mut cos = Vec::with_capacity(n * head_dim);
-        let mut sin = Vec::with_capacity(n * head_dim);
+        let mut cos = Vec::with_capacity(positions.len() * head_dim);
+        let mut sin = Vec::with_capacity(positions.len() * head_dim);
         for p in positions {
             for _ in 0..2 {
                 for i in 0..half {
@@ -43,11 +54,7 @@ impl Rope {
                 }
             }
         }
-        let shape = [1, 1, n, head_dim];
-        Self {
-            cos: Tensor::from_data(TensorData::new(cos, shape), device),
-            sin: Tensor::from_data(TensorData::new(sin, shape), device),
-        }
+        (cos, sin)
     }
 
     /// The table of one position (for a decoding step).
@@ -123,11 +130,11 @@ impl AttentionConfig {
 /// every backend and autodiff run the same operations.
 #[derive(Module, Debug)]
 pub struct Attention {
-    query: Linear,
-    key: Linear,
-    value: Linear,
-    output: Linear,
-    n_heads: usize,
+    pub(crate) query: Linear,
+    pub(crate) key: Linear,
+    pub(crate) value: Linear,
+    pub(crate) output: Linear,
+    pub(crate) n_heads: usize,
 }
 
 impl Attention {
@@ -199,8 +206,8 @@ impl Attention {
 /// The position-wise feed-forward: linear, GELU, linear.
 #[derive(Module, Debug)]
 pub struct FeedForward {
-    up: Linear,
-    down: Linear,
+    pub(crate) up: Linear,
+    pub(crate) down: Linear,
 }
 
 impl FeedForward {
@@ -248,12 +255,12 @@ impl BlockConfig {
 /// cross-attention `x += CrossAttn(LN(x), C)`, then `x += FF(LN(x))`.
 #[derive(Module, Debug)]
 pub struct Block {
-    norm_self: LayerNorm,
-    self_attention: Attention,
-    norm_cross: Option<LayerNorm>,
-    cross_attention: Option<Attention>,
-    norm_ff: LayerNorm,
-    feed_forward: FeedForward,
+    pub(crate) norm_self: LayerNorm,
+    pub(crate) self_attention: Attention,
+    pub(crate) norm_cross: Option<LayerNorm>,
+    pub(crate) cross_attention: Option<Attention>,
+    pub(crate) norm_ff: LayerNorm,
+    pub(crate) feed_forward: FeedForward,
 }
 
 impl Block {

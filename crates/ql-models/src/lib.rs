@@ -10,7 +10,8 @@
 //!   the optional topology conditioning of the Goldberg experiment.
 //! - [`LinkModel`] embeds every vertex and face centroid so that a face's vertices lie near its
 //!   centroid; [`triplet`] has its hard-negative loss.
-//! - [`AnchorTrainer`] and [`LinkTrainer`] train and checkpoint them; [`generate`] samples.
+//! - [`AnchorTrainer`] and [`LinkTrainer`] train and checkpoint them; [`generate`] samples,
+//!   by default through [`HostHourglass`], the decoding step as plain loops on the host.
 //! - The library takes a [`Device`](burn::tensor::Device); [`Backend`] maps a name (`flex`,
 //!   `ndarray`, `wgpu`: cargo features of this crate) to one.
 //!
@@ -32,6 +33,7 @@ pub mod checkpoint;
 pub mod data;
 pub mod encoder;
 mod error;
+pub mod host;
 pub mod hourglass;
 pub mod layers;
 pub mod link;
@@ -45,8 +47,9 @@ pub use backend::Backend;
 pub use encoder::{PointEncoder, PointEncoderConfig, QueryMode};
 pub use error::ModelError;
 pub use hourglass::{Hourglass, HourglassConfig};
+pub use host::{HostHourglass, HostState};
 pub use link::{LinkModel, LinkModelConfig};
-pub use sample::{Generated, SamplerConfig, generate};
+pub use sample::{DecodePath, Generated, SamplerConfig, generate};
 pub use schedule::LrSchedule;
 pub use train::{AnchorTrainer, LinkTrainer, Progress, TrainConfig, load_anchor_model, load_link_model};
 pub use triplet::TripletSchedule;

@@ -7,17 +7,35 @@
 //! [`Rng`]. Temperature 0 is greedy decoding (the largest allowed logit). The forced `<pad>`s
 //! after `<sep>` are fed without a draw. Decoding stops at `<eos>`; the grammar's point limit
 //! (derived from `max_tokens`) makes the model close the sequence before the limit.
+//!
+//! Three decoders give the same logits ([`DecodePath`]): the host decoder (the default and the
+//! fastest on CPU), the KV-cached tensor step on the model's device, and a full forward pass
+//! over the prefix at every step (the reference).
 
 use std::time::Instant;
 
 use burn::config::Config;
 use burn::tensor::{Device, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
 
 use ql_mesh::Rng;
 use ql_token::{Anchors, Grammar, Vocab, decode};
 
 use crate::data::unframe;
-use crate::{AnchorModel, ModelError};
+use crate::{AnchorModel, HostHourglass, ModelError};
+
+/// How [`generate`] computes each step's logits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum DecodePath {
+    /// [`HostHourglass`]: the KV-cached step as plain loops on the host, the weights read back
+    /// from the device once.
+    Host,
+    /// [`Hourglass::step`](crate::Hourglass::step): the KV-cached step as tensor operations on
+    /// the model's device.
+    Device,
+    /// A full forward pass over the prefix at every step: the reference the others are held to.
+    Full,
+}
 
 /// Configuration of [`generate`].
 #[derive(Config, Debug)]
@@ -36,10 +54,9 @@ pub struct SamplerConfig {
     pub seed: u64,
     /// Longest model sequence; `None` uses the model's maximum.
     pub max_tokens: Option<usize>,
-    /// Decode with the per-layer KV cache (true) or by a full forward pass over the prefix at
-    /// every step (false; the reference the tests and benchmarks compare against).
-    #[config(default = true)]
-    pub cache: bool,
+    /// Which decoder computes the logits (all three give the same tokens).
+    #[config(default = "DecodePath::Host")]
+    pub decoder: DecodePath,
 }
 
 impl SamplerConfig {
@@ -106,6 +123,13 @@ pub fn choose(logits: &[f32], allowed: &[bool], config: &SamplerConfig, rng: &mu
     cands[keep - 1].1
 }
 
+/// One step's logits: on the host already, or still on the device (read back only when a
+/// draw needs them).
+enum Logits<'a> {
+    Host(&'a [f32]),
+    Device(Tensor<2>),
+}
+
 /// The logits of the next token after `tokens` by a full forward pass (no cache).
 fn full_logits(model: &AnchorModel, context: &crate::hourglass::DecoderContext, tokens: &[u32], device: &Device) -> Tensor<2> {
     let ids: Vec<i64> = tokens.iter().map(|&t| i64::from(t)).collect();
@@ -137,6 +161,8 @@ pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, voca
     let start = Instant::now();
     let mut grammar = Grammar::new(vocab, max_points);
     let mut rng = Rng::seed_from_u64(config.seed);
+    let host = (config.decoder == DecodePath::Host).then(|| HostHourglass::new(&model.decoder));
+    let mut host_state = host.as_ref().map(|h| h.start(&context)).transpose()?;
     let mut state = model.start(1, device);
     let mut tokens = vec![vocab.bos()];
     let mut forced = 0usize;
@@ -144,19 +170,35 @@ pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, voca
     let mut finished = false;
     while tokens.len() < max_tokens {
         let last = *tokens.last().expect("starts with <bos>");
-        let logits = if config.cache {
-            let input = Tensor::<2, Int>::from_data(TensorData::new(vec![i64::from(last)], [1, 1]), device);
-            model.decoder.step(input, &context, &mut state)
+        // The grammar's mask is known before the step, so the host decoder computes only the
+        // allowed logits (none for a forced <pad>).
+        let is_forced = forced > 0;
+        if is_forced {
+            allowed.fill(false);
         } else {
-            full_logits(model, &context, &tokens, device)
+            grammar.mask(&mut allowed);
+        }
+        let logits = match (&host, &mut host_state) {
+            (Some(host), Some(state)) => Logits::Host(host.step_masked(last, Some(&allowed), state)?),
+            _ if config.decoder == DecodePath::Full => Logits::Device(full_logits(model, &context, &tokens, device)),
+            _ => {
+                let input = Tensor::<2, Int>::from_data(TensorData::new(vec![i64::from(last)], [1, 1]), device);
+                Logits::Device(model.decoder.step(input, &context, &mut state))
+            }
         };
-        let next = if forced > 0 {
+        let next = if is_forced {
             forced -= 1;
             vocab.pad()
         } else {
-            let logits = crate::to_vec(logits);
-            grammar.mask(&mut allowed);
-            let next = choose(&logits, &allowed, config, &mut rng);
+            let device_logits;
+            let logits = match logits {
+                Logits::Host(l) => l,
+                Logits::Device(l) => {
+                    device_logits = crate::to_vec(l);
+                    &device_logits
+                }
+            };
+            let next = choose(logits, &allowed, config, &mut rng);
             grammar.push(next)?;
             next
         };

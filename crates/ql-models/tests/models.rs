@@ -13,7 +13,7 @@ use ql_models::data::{AnchorExample, LinkExample, TokenBatch, frame};
 use ql_models::hourglass::HourglassConfig;
 use ql_models::train::embed;
 use ql_models::{
-    AnchorModelConfig, AnchorTrainer, Backend, LinkModelConfig, LinkTrainer, LrSchedule, ModelError, PointEncoderConfig, SamplerConfig,
+    AnchorModelConfig, AnchorTrainer, Backend, DecodePath, HostHourglass, LinkModelConfig, LinkTrainer, LrSchedule, ModelError, PointEncoderConfig, SamplerConfig,
     TrainConfig, TripletSchedule, generate, init_seeded, load_anchor_model, to_vec, triplet,
 };
 use ql_token::Vocab;
@@ -92,6 +92,42 @@ fn kv_cached_decoding_matches_the_full_forward_pass() {
     }
 }
 
+#[test]
+fn host_decoding_matches_the_full_forward_pass() {
+    let device = device();
+    let vocab = Vocab::default();
+    let model = init_seeded(&device, 3, || small_config(vocab).init(&device));
+    let context = model.context(points_tensor(&random_points(64, 4), &device), None);
+    // 23 tokens: past several short-level groups, ending mid-group.
+    let tokens = random_tokens(23, vocab, 5);
+    let full = to_vec(model.decoder.forward(tokens_tensor(&tokens, &device), &context));
+    let v = vocab.size() as usize;
+    let host = HostHourglass::new(&model.decoder);
+    let mut state = host.start(&context).expect("a context of batch 1");
+    // A second run asks only for the logits of one axis (as under the grammar's mask).
+    let mut masked_state = host.start(&context).expect("a context of batch 1");
+    for (t, &id) in tokens.iter().enumerate() {
+        let step = host.step(id as u32, &mut state).expect("inside the vocabulary and the length").to_vec();
+        let diff = max_abs_diff(&step, &full[t * v..(t + 1) * v]);
+        assert!(diff < 1e-4, "token {t}: host logits differ from the full pass by {diff}");
+        let mask: Vec<bool> = (0..v).map(|i| i / 1024 == t % 3 || i == v - 2).collect();
+        let masked = host.step_masked(id as u32, Some(&mask), &mut masked_state).expect("a mask of the vocabulary's length");
+        for (i, (&m, (&a, &b))) in mask.iter().zip(masked.iter().zip(&step)).enumerate() {
+            if m {
+                assert_eq!(a, b, "token {t}: masked logit {i} differs");
+            } else {
+                assert_eq!(a, f32::NEG_INFINITY, "token {t}: logit {i} is not masked");
+            }
+        }
+    }
+    assert!(host.step_masked(0, Some(&[true; 3]), &mut masked_state).is_err(), "a mask of the wrong length");
+    assert_eq!(state.position(), tokens.len());
+    // Bad input is an error, not a panic.
+    assert!(host.step(vocab.size(), &mut state).is_err());
+    let batch2 = model.context(points_tensor(&[random_points(64, 4), random_points(64, 5)].concat(), &device).reshape([2, 64, 6]), None);
+    assert!(host.start(&batch2).is_err(), "host decoding takes one sequence");
+}
+
 /// The four overfitting meshes: a cube, a 2×1×1 box, a hexagonal prism and a 6×3 torus, each
 /// normalised to [-1, 1]^3.
 fn four_meshes() -> Vec<(String, PolyMesh)> {
@@ -134,10 +170,12 @@ fn tiny_anchor_model_memorises_four_meshes_and_regenerates_them_greedily() {
         assert!(out.finished, "{}: no <eos>", e.name);
         assert_eq!(out.tokens, e.tokens, "{}: greedy decoding did not regenerate the sequence", e.name);
     }
-    // The cache-free reference decoder gives the same sequence.
+    // The device's KV-cached step and the cache-free reference decoder give the same sequence.
     let e = &examples[0];
-    let out = generate(&model, &e.points, None, vocab, &SamplerConfig::greedy().with_cache(false), &inner).expect("decodes");
-    assert_eq!(out.tokens, e.tokens);
+    for path in [DecodePath::Device, DecodePath::Full] {
+        let out = generate(&model, &e.points, None, vocab, &SamplerConfig::greedy().with_decoder(path), &inner).expect("decodes");
+        assert_eq!(out.tokens, e.tokens, "{path:?}");
+    }
 }
 
 #[test]
@@ -236,9 +274,10 @@ fn sampling_obeys_the_grammar_and_the_seed() {
     assert_eq!(a, Generated { seconds: a.seconds, ..b });
     assert!(a.tokens.len() <= 60 && a.finished, "the point limit closes the sequence in time: {} tokens", a.tokens.len());
     assert_eq!(frame(&a.ids, vocab), a.tokens);
-    let cached = a;
-    let uncached = generate(&model, &points, None, vocab, &config.clone().with_cache(false), &device).expect("decodes");
-    assert_eq!(cached.tokens, uncached.tokens, "cached and cache-free sampling draw the same tokens");
+    for path in [DecodePath::Device, DecodePath::Full] {
+        let other = generate(&model, &points, None, vocab, &config.clone().with_decoder(path), &device).expect("decodes");
+        assert_eq!(a.tokens, other.tokens, "the host decoder and {path:?} draw the same tokens");
+    }
 }
 
 use ql_models::Generated;

@@ -1,4 +1,4 @@
-//! Reading and writing OBJ, PLY (ASCII and binary) and OFF, with atomic writes.
+//! Reading and writing OBJ, PLY (ASCII and binary), OFF and AC3D, with atomic writes.
 //!
 //! Every reader takes the file's bytes and a path for its errors, and returns a
 //! [`MeshError::Parse`] naming the file, the line or byte offset, and what is wrong; no input
@@ -6,6 +6,7 @@
 //! its vertex order, so reading, writing and reading again gives the same mesh (OFF drops
 //! normals, which plain OFF cannot hold).
 
+mod ac3d;
 mod obj;
 mod off;
 mod ply;
@@ -14,11 +15,12 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+pub use ac3d::{Ac3dMesh, Ac3dReport, read_ac3d, write_ac3d};
 pub use obj::{ObjGroup, ObjMesh, read_obj, write_obj};
 pub use off::{read_off, write_off};
 pub use ply::{PlyEncoding, read_ply, write_ply, write_ply_labeled_points};
 
-use crate::{MeshError, PolyMesh};
+use crate::{Location, MeshError, PolyMesh};
 
 /// A mesh file format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -29,6 +31,8 @@ pub enum MeshFormat {
     Ply,
     /// Object File Format.
     Off,
+    /// AC3D (`.ac`).
+    Ac3d,
 }
 
 impl MeshFormat {
@@ -42,6 +46,7 @@ impl MeshFormat {
             Some("obj") => Ok(Self::Obj),
             Some("ply") => Ok(Self::Ply),
             Some("off") => Ok(Self::Off),
+            Some("ac") => Ok(Self::Ac3d),
             _ => Err(MeshError::UnknownFormat { path: path.to_path_buf() }),
         }
     }
@@ -56,6 +61,20 @@ pub fn parse_mesh(bytes: &[u8], format: MeshFormat, path: &Path) -> Result<PolyM
         MeshFormat::Obj => read_obj(bytes, path).map(|o| o.mesh),
         MeshFormat::Ply => read_ply(bytes, path),
         MeshFormat::Off => read_off(bytes, path),
+        MeshFormat::Ac3d => {
+            let ac = read_ac3d(bytes, path)?;
+            match ac.report.dropped.first() {
+                None => Ok(ac.mesh),
+                Some((line, why)) => Err(MeshError::parse(
+                    path,
+                    Location::Line(*line),
+                    format!(
+                        "{why} cannot be a face ({} such surfaces); `read_ac3d` drops them with a report",
+                        ac.report.dropped.len()
+                    ),
+                )),
+            }
+        }
     }
 }
 
@@ -89,6 +108,7 @@ pub fn write_mesh_to(out: &mut impl Write, format: MeshFormat, mesh: &PolyMesh) 
         MeshFormat::Obj => write_obj(out, mesh),
         MeshFormat::Ply => write_ply(out, mesh, PlyEncoding::BinaryLittleEndian),
         MeshFormat::Off => write_off(out, mesh),
+        MeshFormat::Ac3d => write_ac3d(out, mesh),
     }
 }
 
