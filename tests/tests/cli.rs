@@ -332,3 +332,83 @@ fn reassemble_reports_and_reproduces() {
     let out = run(&["reassemble", &p("gp.obj"), "-o", &p("gp.obj")]);
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("refusing to write"));
 }
+
+/// Two AC3D objects whose quads share an edge through separate vertex copies, a two-sided
+/// (doubled) quad, a polygon that names a vertex twice, and a line surface.
+const TWO_QUADS_AC: &str = "AC3Db
+MATERIAL \"m\" rgb 1 1 1  amb 0.2 0.2 0.2  emis 0 0 0  spec 0.5 0.5 0.5  shi 10  trans 0
+OBJECT world
+kids 2
+OBJECT poly
+numvert 4
+0 0 0
+1 0 0
+1 1 0
+0 1 0
+numsurf 3
+SURF 0x20
+refs 4
+0 0 0
+1 0 0
+2 0 0
+3 0 0
+SURF 0x20
+refs 4
+3 0 0
+2 0 0
+1 0 0
+0 0 0
+SURF 0x0
+refs 3
+0 0 0
+1 0 0
+0 0 0
+kids 0
+OBJECT poly
+loc 1 0 0
+numvert 4
+0 0 0
+1 0 0
+1 1 0
+0 1 0
+numsurf 2
+SURF 0x0
+refs 4
+0 0 0
+1 0 0
+2 0 0
+3 0 0
+SURF 0x2
+refs 2
+0 0 0
+2 0 0
+kids 0
+";
+
+#[test]
+fn clean_welds_an_ac3d_file_and_reports_every_change() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("two.ac");
+    std::fs::write(&input, TWO_QUADS_AC).unwrap();
+    // The strict reader refuses the pinched polygon instead of dropping it silently.
+    let strict = run(&["info", input.to_str().unwrap()]);
+    assert!(!strict.status.success());
+    assert!(String::from_utf8_lossy(&strict.stderr).contains("line 24"), "{}", String::from_utf8_lossy(&strict.stderr));
+    let out = dir.path().join("clean.obj");
+    let v: Value = serde_json::from_str(&run_ok(&["clean", input.to_str().unwrap(), "-o", out.to_str().unwrap(), "--json"])).unwrap();
+    assert_eq!(v["dropped_surfaces"], 1);
+    assert_eq!(v["input_faces"], 3);
+    assert_eq!(v["welded_vertices"], 2);
+    assert_eq!(v["duplicate_faces"], 1);
+    assert_eq!(v["faces"], 2);
+    assert_eq!(v["vertices"], 6);
+    let info = info_json(&out);
+    assert_eq!(info["quads"], 2);
+    assert_eq!(info["components"], 1, "the shared edge is welded");
+    assert_eq!(info["boundary_edges"], 6);
+    // Never over the input.
+    let before = std::fs::read(&input).unwrap();
+    let refused = run(&["clean", input.to_str().unwrap(), "-o", input.to_str().unwrap()]);
+    assert!(!refused.status.success());
+    assert_eq!(std::fs::read(&input).unwrap(), before);
+}

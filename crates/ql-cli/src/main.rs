@@ -1,6 +1,7 @@
 //! `quadlink`: the QuadLink command-line tool. Argument parsing and output only; every
 //! algorithm lives in the library crates.
 
+mod clean;
 mod eval;
 mod generate;
 mod info;
@@ -30,6 +31,21 @@ enum Command {
         /// The mesh file.
         mesh: PathBuf,
         /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Weld coincident vertices, drop degenerate and duplicate faces and unused vertices, and
+    /// print what changed (for AC3D input, also the polygons that could not be faces).
+    Clean {
+        /// The mesh file.
+        mesh: PathBuf,
+        /// Output mesh (.obj, .ply, .off or .ac).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Welding distance as a fraction of the bounding-box diagonal.
+        #[arg(long, default_value_t = 1e-6)]
+        weld_tolerance: f64,
+        /// Print the counts as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -130,6 +146,7 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Info { mesh, json } => info::run(&mesh, json),
+        Command::Clean { mesh, output, weld_tolerance, json } => clean::run(&mesh, &output, weld_tolerance, json),
         Command::Tokenize { mesh, mode, shared_vocab, json } => tokens::tokenize(&mesh, mode, shared_vocab, json),
         Command::Detokenize { tokens: input, output } => tokens::detokenize(&input, &output),
         Command::Eval(args) => eval::run(&args),

@@ -35,6 +35,7 @@
 
 #![deny(missing_docs)]
 
+pub mod clean;
 pub mod edges;
 mod error;
 pub mod generators;

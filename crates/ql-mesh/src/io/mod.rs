@@ -1,4 +1,5 @@
-//! Reading and writing OBJ, PLY (ASCII and binary), OFF and AC3D, with atomic writes.
+//! Reading and writing OBJ, PLY (ASCII and binary), OFF and AC3D, with atomic writes; reading
+//! the OBJ models of Sweet Home 3D catalogs ([`Sh3fCatalog`]).
 //!
 //! Every reader takes the file's bytes and a path for its errors, and returns a
 //! [`MeshError::Parse`] naming the file, the line or byte offset, and what is wrong; no input
@@ -10,6 +11,8 @@ mod ac3d;
 mod obj;
 mod off;
 mod ply;
+mod sh3f;
+mod zip;
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -19,6 +22,7 @@ pub use ac3d::{Ac3dMesh, Ac3dReport, read_ac3d, write_ac3d};
 pub use obj::{ObjGroup, ObjMesh, read_obj, write_obj};
 pub use off::{read_off, write_off};
 pub use ply::{PlyEncoding, read_ply, write_ply, write_ply_labeled_points};
+pub use sh3f::{Sh3fCatalog, Sh3fPiece};
 
 use crate::{Location, MeshError, PolyMesh};
 
@@ -78,7 +82,8 @@ pub fn parse_mesh(bytes: &[u8], format: MeshFormat, path: &Path) -> Result<PolyM
     }
 }
 
-/// Reads a mesh file, choosing the format by extension.
+/// Reads a mesh file, choosing the format by extension. A path of the form
+/// `catalog.sh3f!inner/path.obj` reads that OBJ out of a Sweet Home 3D catalog.
 ///
 /// # Errors
 /// [`MeshError::UnknownFormat`], [`MeshError::Io`] or [`MeshError::Parse`].
@@ -94,6 +99,9 @@ pub fn parse_mesh(bytes: &[u8], format: MeshFormat, path: &Path) -> Result<PolyM
 /// # Ok::<(), ql_mesh::MeshError>(())
 /// ```
 pub fn read_mesh(path: &Path) -> Result<PolyMesh, MeshError> {
+    if let Some((archive, inner)) = sh3f::split_piece_path(path) {
+        return Sh3fCatalog::open(&archive)?.read_obj_at(&inner).map(|o| o.mesh);
+    }
     let format = MeshFormat::from_path(path)?;
     let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, e))?;
     parse_mesh(&bytes, format, path)

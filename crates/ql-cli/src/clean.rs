@@ -1,0 +1,53 @@
+//! `quadlink clean`: weld, drop degenerate and duplicate faces and unused vertices, and say
+//! what changed.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use ql_mesh::clean::{CleanConfig, clean};
+use ql_mesh::{MeshFormat, read_mesh};
+use serde_json::json;
+
+use crate::output;
+
+pub fn run(input: &Path, out: &Path, weld_tolerance: f64, as_json: bool) -> Result<()> {
+    anyhow::ensure!(weld_tolerance >= 0.0, "--weld-tolerance must be ≥ 0, not {weld_tolerance}");
+    output::refuse_overwrite(out, &[input])?;
+    // AC3D polygons that cannot be faces are dropped here (and counted), not refused.
+    let (mesh, dropped_surfaces) = if MeshFormat::from_path(input).ok() == Some(MeshFormat::Ac3d) {
+        let bytes = std::fs::read(input).with_context(|| format!("reading {}", input.display()))?;
+        let ac = ql_mesh::io::read_ac3d(&bytes, input)?;
+        (ac.mesh, ac.report.dropped.len())
+    } else {
+        (read_mesh(input)?, 0)
+    };
+    let (cleaned, r) = clean(&mesh, &CleanConfig { weld_tolerance });
+    if as_json {
+        let value = json!({
+            "input_vertices": mesh.n_vertices(),
+            "input_faces": mesh.n_faces(),
+            "vertices": cleaned.n_vertices(),
+            "faces": cleaned.n_faces(),
+            "dropped_surfaces": dropped_surfaces,
+            "welded_vertices": r.welded_vertices,
+            "collapsed_corners": r.collapsed_corners,
+            "degenerate_faces": r.degenerate_faces,
+            "duplicate_faces": r.duplicate_faces,
+            "unused_vertices": r.unused_vertices,
+        });
+        println!("{}", serde_json::to_string_pretty(&value)?);
+    } else {
+        println!("{}", input.display());
+        for (name, n) in [
+            ("unreadable AC3D surfaces", dropped_surfaces),
+            ("welded vertices", r.welded_vertices),
+            ("collapsed corners", r.collapsed_corners),
+            ("degenerate faces", r.degenerate_faces),
+            ("duplicate faces", r.duplicate_faces),
+            ("unused vertices", r.unused_vertices),
+        ] {
+            println!("  {name:<26}{n:>10}");
+        }
+    }
+    output::write_mesh(out, &cleaned)
+}
