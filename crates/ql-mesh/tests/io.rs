@@ -257,3 +257,22 @@ fn labeled_points_read_back_as_vertices() {
     assert!(ql_mesh::io::write_ply_labeled_points(&mut sink, &pts, "x", &[0, 1], PlyEncoding::Ascii).is_err());
     assert!(ql_mesh::io::write_ply_labeled_points(&mut sink, &pts, "kind", &[0], PlyEncoding::Ascii).is_err());
 }
+
+/// `cube.sh3f` is a deflated zip written by Python's `zipfile` (made for these tests; public
+/// domain): the catalog index and one OBJ cube.
+#[test]
+fn reads_a_deflated_sweet_home_3d_catalog() {
+    let path = fixture("cube.sh3f");
+    let catalog = ql_mesh::io::Sh3fCatalog::open(&path).expect("a valid catalog");
+    assert_eq!(catalog.license.as_deref(), Some("Public domain"));
+    assert_eq!(catalog.pieces.len(), 1);
+    let piece = &catalog.pieces[0];
+    assert_eq!((piece.name.as_str(), piece.model.as_str(), piece.creator.as_deref()), ("Cube", "cube/cube.obj", Some("QuadLink-rs")));
+    let cube = catalog.read_model(piece).expect("the cube inflates and parses").mesh;
+    assert_eq!((cube.n_vertices(), cube.n_faces()), (8, 6));
+    // The same model through `read_mesh` with a `catalog!inner` path.
+    let inner = std::path::PathBuf::from(format!("{}!cube/cube.obj", path.display()));
+    assert_eq!(read_mesh(&inner).expect("read through the catalog"), cube);
+    let missing = std::path::PathBuf::from(format!("{}!cube/none.obj", path.display()));
+    assert!(read_mesh(&missing).unwrap_err().to_string().contains("cube.sh3f!cube/none.obj"));
+}
