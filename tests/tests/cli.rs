@@ -396,7 +396,7 @@ fn clean_welds_an_ac3d_file_and_reports_every_change() {
     assert!(String::from_utf8_lossy(&strict.stderr).contains("line 24"), "{}", String::from_utf8_lossy(&strict.stderr));
     let out = dir.path().join("clean.obj");
     let v: Value = serde_json::from_str(&run_ok(&["clean", input.to_str().unwrap(), "-o", out.to_str().unwrap(), "--json"])).unwrap();
-    assert_eq!(v["dropped_surfaces"], 1);
+    assert_eq!(v["dropped_faces"], 1);
     assert_eq!(v["input_faces"], 3);
     assert_eq!(v["welded_vertices"], 2);
     assert_eq!(v["duplicate_faces"], 1);

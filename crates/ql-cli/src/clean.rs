@@ -3,9 +3,9 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use ql_mesh::clean::{CleanConfig, clean};
-use ql_mesh::{MeshFormat, read_mesh};
+use ql_mesh::io::read_mesh_lenient;
 use serde_json::json;
 
 use crate::output;
@@ -13,14 +13,13 @@ use crate::output;
 pub fn run(input: &Path, out: &Path, weld_tolerance: f64, as_json: bool) -> Result<()> {
     anyhow::ensure!(weld_tolerance >= 0.0, "--weld-tolerance must be ≥ 0, not {weld_tolerance}");
     output::refuse_overwrite(out, &[input])?;
-    // AC3D polygons that cannot be faces are dropped here (and counted), not refused.
-    let (mesh, dropped_surfaces) = if MeshFormat::from_path(input).ok() == Some(MeshFormat::Ac3d) {
-        let bytes = std::fs::read(input).with_context(|| format!("reading {}", input.display()))?;
-        let ac = ql_mesh::io::read_ac3d(&bytes, input)?;
-        (ac.mesh, ac.report.dropped.len())
-    } else {
-        (read_mesh(input)?, 0)
-    };
+    // OBJ faces and AC3D polygons that cannot be faces are dropped here (and counted), not
+    // refused.
+    let (mesh, dropped) = read_mesh_lenient(input)?;
+    let dropped_surfaces = dropped.len();
+    if let Some((line, why)) = dropped.first() {
+        eprintln!("{}: dropped {dropped_surfaces} faces that cannot be faces; the first, line {line}: {why}", input.display());
+    }
     let (cleaned, r) = clean(&mesh, &CleanConfig { weld_tolerance });
     if as_json {
         let value = json!({
@@ -28,7 +27,7 @@ pub fn run(input: &Path, out: &Path, weld_tolerance: f64, as_json: bool) -> Resu
             "input_faces": mesh.n_faces(),
             "vertices": cleaned.n_vertices(),
             "faces": cleaned.n_faces(),
-            "dropped_surfaces": dropped_surfaces,
+            "dropped_faces": dropped_surfaces,
             "welded_vertices": r.welded_vertices,
             "collapsed_corners": r.collapsed_corners,
             "degenerate_faces": r.degenerate_faces,
@@ -39,7 +38,7 @@ pub fn run(input: &Path, out: &Path, weld_tolerance: f64, as_json: bool) -> Resu
     } else {
         println!("{}", input.display());
         for (name, n) in [
-            ("unreadable AC3D surfaces", dropped_surfaces),
+            ("unreadable faces", dropped_surfaces),
             ("welded vertices", r.welded_vertices),
             ("collapsed corners", r.collapsed_corners),
             ("degenerate faces", r.degenerate_faces),

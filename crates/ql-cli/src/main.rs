@@ -35,7 +35,8 @@ enum Command {
         json: bool,
     },
     /// Weld coincident vertices, drop degenerate and duplicate faces and unused vertices, and
-    /// print what changed (for AC3D input, also the polygons that could not be faces).
+    /// print what changed (including OBJ faces and AC3D polygons that could not be faces,
+    /// which other commands refuse).
     Clean {
         /// The mesh file.
         mesh: PathBuf,

@@ -276,3 +276,16 @@ fn reads_a_deflated_sweet_home_3d_catalog() {
     let missing = std::path::PathBuf::from(format!("{}!cube/none.obj", path.display()));
     assert!(read_mesh(&missing).unwrap_err().to_string().contains("cube.sh3f!cube/none.obj"));
 }
+
+#[test]
+fn lenient_obj_reading_drops_and_reports_what_cannot_be_a_face() {
+    let text = b"v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2\nf 1 2 2 3\nf 1 2 3 4\n";
+    let strict = read_obj(text, Path::new("edges.obj")).unwrap_err().to_string();
+    assert!(strict.contains("line 5") && strict.contains("at least 3 corners"), "{strict}");
+    let obj = ql_mesh::io::read_obj_lenient(text, Path::new("edges.obj")).expect("lenient");
+    assert_eq!(obj.mesh.n_faces(), 1);
+    let lines: Vec<usize> = obj.dropped_faces.iter().map(|d| d.0).collect();
+    assert_eq!(lines, [5, 6]);
+    assert!(obj.dropped_faces[1].1.contains("appears twice"));
+    assert!(read_obj(b"v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n", Path::new("ok.obj")).unwrap().dropped_faces.is_empty());
+}

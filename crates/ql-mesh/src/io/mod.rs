@@ -19,7 +19,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 pub use ac3d::{Ac3dMesh, Ac3dReport, read_ac3d, write_ac3d};
-pub use obj::{ObjGroup, ObjMesh, read_obj, write_obj};
+pub use obj::{ObjGroup, ObjMesh, read_obj, read_obj_lenient, write_obj};
 pub use off::{read_off, write_off};
 pub use ply::{PlyEncoding, read_ply, write_ply, write_ply_labeled_points};
 pub use sh3f::{Sh3fCatalog, Sh3fPiece};
@@ -105,6 +105,27 @@ pub fn read_mesh(path: &Path) -> Result<PolyMesh, MeshError> {
     let format = MeshFormat::from_path(path)?;
     let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, e))?;
     parse_mesh(&bytes, format, path)
+}
+
+/// [`read_mesh`] for cleaning: OBJ faces and AC3D polygons that cannot be faces (fewer than 3
+/// corners, a vertex named twice) are dropped and returned with their line and reason instead
+/// of failing the file (OBJ also inside a Sweet Home 3D catalog). PLY and OFF are read as
+/// strictly as by [`read_mesh`].
+///
+/// # Errors
+/// As [`read_mesh`], less those.
+pub fn read_mesh_lenient(path: &Path) -> Result<(PolyMesh, Vec<(usize, String)>), MeshError> {
+    if let Some((archive, inner)) = sh3f::split_piece_path(path) {
+        let obj = Sh3fCatalog::open(&archive)?.read_obj_at_with(&inner, true)?;
+        return Ok((obj.mesh, obj.dropped_faces));
+    }
+    let format = MeshFormat::from_path(path)?;
+    let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, e))?;
+    match format {
+        MeshFormat::Obj => read_obj_lenient(&bytes, path).map(|o| (o.mesh, o.dropped_faces)),
+        MeshFormat::Ac3d => read_ac3d(&bytes, path).map(|a| (a.mesh, a.report.dropped)),
+        _ => parse_mesh(&bytes, format, path).map(|m| (m, Vec::new())),
+    }
 }
 
 /// Writes a mesh in the given format to any writer (PLY as little-endian binary).

@@ -48,6 +48,9 @@ pub struct ObjMesh {
     /// Number of statements skipped because a polygon mesh does not hold them (`l`, `p`,
     /// free-form curves and surfaces).
     pub n_skipped: usize,
+    /// Faces [`read_obj_lenient`] dropped (fewer than 3 corners, or a vertex named twice), with
+    /// their line and the reason; always empty from [`read_obj`].
+    pub dropped_faces: Vec<(usize, String)>,
 }
 
 /// Statements of the OBJ specification that do not describe polygon geometry.
@@ -64,6 +67,21 @@ const SKIPPED: &[&str] = &[
 /// finite, a face with fewer than 3 corners, a zero or out-of-range index, a vertex repeated in
 /// a face, an unknown statement, or a file without vertices.
 pub fn read_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh, MeshError> {
+    read_obj_with(bytes, path, false)
+}
+
+/// [`read_obj`], except that a face with fewer than 3 corners or a vertex named twice (which
+/// artist files hold: 2-corner `f` lines for edges, pinched polygons) is dropped and listed in
+/// [`ObjMesh::dropped_faces`] instead of failing the file. Everything else is as strict.
+///
+/// # Errors
+/// As [`read_obj`], less those two.
+pub fn read_obj_lenient(bytes: &[u8], path: &Path) -> Result<ObjMesh, MeshError> {
+    read_obj_with(bytes, path, true)
+}
+
+fn read_obj_with(bytes: &[u8], path: &Path, lenient: bool) -> Result<ObjMesh, MeshError> {
+    let mut dropped_faces = Vec::new();
     let err = |line: usize, msg: String| MeshError::parse(path, Location::Line(line), msg);
     if bytes.is_empty() {
         return Err(MeshError::parse(path, Location::File, "the file is empty"));
@@ -116,6 +134,8 @@ pub fn read_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh, MeshError> {
             }
             b"f" | b"fo" => {
                 face_vertices.clear();
+                let (corners_before, normals_flag_before) = (corner_normals.len(), all_corners_have_normals);
+                let mut problem: Option<String> = None;
                 for (corner, t) in tokens.enumerate() {
                     let mut parts = t.split(|&b| b == b'/');
                     let v = resolve_index(parts.next().unwrap_or_default(), positions.len(), "v")
@@ -138,13 +158,27 @@ pub fn read_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh, MeshError> {
                     if parts.next().is_some() {
                         return Err(err(line_no, format!("corner {corner}: `{}` has more than 3 parts", ascii(t))));
                     }
-                    if face_vertices.contains(&v) {
-                        return Err(err(line_no, format!("corner {corner}: vertex {} appears twice in the face", v + 1)));
+                    if face_vertices.contains(&v) && problem.is_none() {
+                        let m = format!("corner {corner}: vertex {} appears twice in the face", v + 1);
+                        if !lenient {
+                            return Err(err(line_no, m));
+                        }
+                        problem = Some(m);
                     }
                     face_vertices.push(v);
                 }
-                if face_vertices.len() < 3 {
-                    return Err(err(line_no, format!("a face needs at least 3 corners, found {}", face_vertices.len())));
+                if face_vertices.len() < 3 && problem.is_none() {
+                    let m = format!("a face needs at least 3 corners, found {}", face_vertices.len());
+                    if !lenient {
+                        return Err(err(line_no, m));
+                    }
+                    problem = Some(m);
+                }
+                if let Some(m) = problem {
+                    corner_normals.truncate(corners_before);
+                    all_corners_have_normals = normals_flag_before;
+                    dropped_faces.push((line_no, m));
+                    continue;
                 }
                 indices.extend_from_slice(&face_vertices);
                 let end = u32::try_from(indices.len())
@@ -183,7 +217,7 @@ pub fn read_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh, MeshError> {
         location: Location::File,
         message: e.to_string(),
     })?;
-    Ok(ObjMesh { mesh, groups, n_texcoords, n_averaged_normals, n_skipped })
+    Ok(ObjMesh { mesh, groups, n_texcoords, n_averaged_normals, n_skipped, dropped_faces })
 }
 
 /// One normal per vertex from the corners' normals (see the module docs).

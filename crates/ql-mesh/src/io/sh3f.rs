@@ -103,9 +103,15 @@ impl Sh3fCatalog {
     /// # Errors
     /// As [`Sh3fCatalog::read_model`].
     pub fn read_obj_at(&self, inner: &str) -> Result<ObjMesh, MeshError> {
+        self.read_obj_at_with(inner, false)
+    }
+
+    /// [`Sh3fCatalog::read_obj_at`], with [`read_obj_lenient`](super::read_obj_lenient)'s
+    /// rules when `lenient`.
+    pub(crate) fn read_obj_at_with(&self, inner: &str, lenient: bool) -> Result<ObjMesh, MeshError> {
         let at = inner_path(&self.path, inner);
         let bytes = self.archive.read(inner, &at)?;
-        read_obj(&bytes, &at)
+        if lenient { super::obj::read_obj_lenient(&bytes, &at) } else { read_obj(&bytes, &at) }
     }
 }
 
