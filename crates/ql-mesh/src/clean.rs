@@ -66,8 +66,11 @@ pub fn clean(mesh: &PolyMesh, config: &CleanConfig) -> (PolyMesh, CleanReport) {
     let area_eps = 1e-12 * diagonal * diagonal;
     let mut seen: HashMap<Vec<u32>, usize> = HashMap::new();
     let mut faces: Vec<Vec<u32>> = Vec::with_capacity(mesh.n_faces());
+    // Per-face buffers, reused.
+    let (mut mapped, mut points): (Vec<u32>, Vec<Point3<f64>>) = (Vec::new(), Vec::new());
     for face in mesh.faces() {
-        let mapped: Vec<u32> = face.iter().map(|&v| map[v as usize]).collect();
+        mapped.clear();
+        mapped.extend(face.iter().map(|&v| map[v as usize]));
         let mut corners: Vec<u32> = Vec::with_capacity(mapped.len());
         for (k, &v) in mapped.iter().enumerate() {
             if v != mapped[(k + 1) % mapped.len()] {
@@ -77,7 +80,8 @@ pub fn clean(mesh: &PolyMesh, config: &CleanConfig) -> (PolyMesh, CleanReport) {
         // A face whose corners all weld to one vertex keeps nothing.
         report.collapsed_corners += mapped.len() - corners.len();
         let distinct = corners.iter().enumerate().all(|(i, v)| !corners[..i].contains(v));
-        let points: Vec<Point3<f64>> = corners.iter().map(|&v| mesh.position(v)).collect();
+        points.clear();
+        points.extend(corners.iter().map(|&v| mesh.position(v)));
         if corners.len() < 3 || !distinct || newell_normal(&points).norm() <= area_eps {
             report.degenerate_faces += 1;
             continue;

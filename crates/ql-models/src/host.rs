@@ -85,7 +85,6 @@ impl HostLinear {
             start = end;
         }
     }
-
 }
 
 /// `y += x · W[:, from..from + y.len()]` for a row-major `W` of `n` columns, four rows at a

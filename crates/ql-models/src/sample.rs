@@ -22,7 +22,8 @@ use ql_mesh::Rng;
 use ql_token::{Anchors, Grammar, Vocab, decode};
 
 use crate::data::unframe;
-use crate::{AnchorModel, HostHourglass, ModelError};
+use crate::hourglass::DecodeState;
+use crate::{AnchorModel, HostHourglass, HostState, ModelError};
 
 /// How [`generate`] computes each step's logits.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -123,6 +124,13 @@ pub fn choose(logits: &[f32], allowed: &[bool], config: &SamplerConfig, rng: &mu
     cands[keep - 1].1
 }
 
+/// The decoder of one [`generate`] run, with its per-sequence state.
+enum Decoder {
+    Host(HostHourglass, HostState),
+    Device(DecodeState),
+    Full,
+}
+
 /// One step's logits: on the host already, or still on the device (read back only when a
 /// draw needs them).
 enum Logits<'a> {
@@ -161,9 +169,15 @@ pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, voca
     let start = Instant::now();
     let mut grammar = Grammar::new(vocab, max_points);
     let mut rng = Rng::seed_from_u64(config.seed);
-    let host = (config.decoder == DecodePath::Host).then(|| HostHourglass::new(&model.decoder));
-    let mut host_state = host.as_ref().map(|h| h.start(&context)).transpose()?;
-    let mut state = model.start(1, device);
+    let mut decoder = match config.decoder {
+        DecodePath::Host => {
+            let host = HostHourglass::new(&model.decoder);
+            let state = host.start(&context)?;
+            Decoder::Host(host, state)
+        }
+        DecodePath::Device => Decoder::Device(model.start(1, device)),
+        DecodePath::Full => Decoder::Full,
+    };
     let mut tokens = vec![vocab.bos()];
     let mut forced = 0usize;
     let mut allowed = vec![false; v];
@@ -178,13 +192,13 @@ pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, voca
         } else {
             grammar.mask(&mut allowed);
         }
-        let logits = match (&host, &mut host_state) {
-            (Some(host), Some(state)) => Logits::Host(host.step_masked(last, Some(&allowed), state)?),
-            _ if config.decoder == DecodePath::Full => Logits::Device(full_logits(model, &context, &tokens, device)),
-            _ => {
+        let logits = match &mut decoder {
+            Decoder::Host(host, state) => Logits::Host(host.step_masked(last, Some(&allowed), state)?),
+            Decoder::Device(state) => {
                 let input = Tensor::<2, Int>::from_data(TensorData::new(vec![i64::from(last)], [1, 1]), device);
-                Logits::Device(model.decoder.step(input, &context, &mut state))
+                Logits::Device(model.decoder.step(input, &context, state))
             }
+            Decoder::Full => Logits::Device(full_logits(model, &context, &tokens, device)),
         };
         let next = if is_forced {
             forced -= 1;

@@ -96,11 +96,11 @@ impl Transform {
         Transform { rot: self.rot * local.rot, loc: self.rot * local.loc + self.loc }
     }
 
-    /// The identity leaves coordinates as written (so `-0.0` stays `-0.0`).
+    fn is_identity(&self) -> bool {
+        self.rot == Matrix3::identity() && self.loc == Vector3::zeros()
+    }
+
     fn apply(&self, p: &Point3<f64>) -> Point3<f64> {
-        if self.rot == Matrix3::identity() && self.loc == Vector3::zeros() {
-            return *p;
-        }
         Point3::from(self.rot * p.coords + self.loc)
     }
 }
@@ -171,7 +171,12 @@ impl Reader<'_> {
                     self.check_fits(n, no, "kids")?;
                     let transform = parent.then(&local);
                     let base = self.positions.len() as u32;
-                    self.positions.extend(vertices.iter().map(|p| transform.apply(p)));
+                    // The identity leaves coordinates as written (so `-0.0` stays `-0.0`).
+                    if transform.is_identity() {
+                        self.positions.extend_from_slice(&vertices);
+                    } else {
+                        self.positions.extend(vertices.iter().map(|p| transform.apply(p)));
+                    }
                     for (line, face) in surfaces {
                         let distinct = face.iter().enumerate().all(|(i, v)| !face[..i].contains(v));
                         if face.len() < 3 {
