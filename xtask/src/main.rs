@@ -15,9 +15,13 @@
 //! - `cargo xtask bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]`: ql-models'
 //!   tiny preset, training and decoding throughput per backend (the `models-bench` example of
 //!   `benches/`), beside the same model in PyTorch on CPU.
+//! - `cargo xtask data artist | goldberg | primitives`: dataset folders (cleaned, filtered,
+//!   de-duplicated, normalised meshes with a manifest; the reserved evaluation meshes left
+//!   out). See [`data`].
 
 mod assembly;
 mod bench;
+mod data;
 mod eval;
 mod models;
 mod token;
@@ -28,6 +32,7 @@ use anyhow::{Result, bail};
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
+        ["data", rest @ ..] => data::run(rest),
         ["bench", "info", rest @ ..] => bench::info(rest),
         ["bench", "token", rest @ ..] => token::run(rest),
         ["bench", "tri2quad", rest @ ..] => tri2quad::run(rest),
@@ -35,6 +40,6 @@ fn main() -> Result<()> {
         ["bench", "eval", rest @ ..] => eval::run(rest),
         ["bench", "assembly", rest @ ..] => assembly::run(rest),
         ["bench", "models", rest @ ..] => models::run(rest),
-        _ => bail!("usage: cargo xtask bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly | bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]"),
+        _ => bail!("usage: cargo xtask data artist|goldberg|primitives [options] | bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly | bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]"),
     }
 }

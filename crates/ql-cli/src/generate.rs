@@ -94,12 +94,19 @@ pub enum Caps {
     Open,
 }
 
-pub fn goldberg(m: u32, n: u32, output: &Path) -> Result<()> {
+pub fn goldberg(m: u32, n: u32, rotation_seed: Option<u64>, output: &Path) -> Result<()> {
     let mesh = shapes::goldberg(&shapes::GoldbergParams { m, n })?;
-    write_mesh(output, &mesh)
+    write_mesh(output, &rotated(mesh, rotation_seed)?)
 }
 
-pub fn primitive(kind: &Primitive, split_seed: Option<u64>, output: &Path) -> Result<()> {
+fn rotated(mesh: ql_mesh::PolyMesh, seed: Option<u64>) -> Result<ql_mesh::PolyMesh> {
+    Ok(match seed {
+        Some(seed) => ql_mesh::rotate_randomly(&mesh, seed)?,
+        None => mesh,
+    })
+}
+
+pub fn primitive(kind: &Primitive, split_seed: Option<u64>, rotation_seed: Option<u64>, output: &Path) -> Result<()> {
     let mesh = match kind {
         Primitive::Grid { size, segments } => shapes::grid(&shapes::GridParams { size: *size, segments: *segments })?,
         &Primitive::Geosphere { frequency } => shapes::geodesic_sphere(frequency)?,
@@ -127,7 +134,7 @@ pub fn primitive(kind: &Primitive, split_seed: Option<u64>, output: &Path) -> Re
         Some(seed) => shapes::split_quads(&mesh, seed)?,
         None => mesh,
     };
-    write_mesh(output, &mesh)
+    write_mesh(output, &rotated(mesh, rotation_seed)?)
 }
 
 fn parse_points(s: &str, flag: &str) -> Result<Vec<[f64; 2]>> {

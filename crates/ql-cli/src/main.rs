@@ -46,7 +46,19 @@ enum Command {
         /// Welding distance as a fraction of the bounding-box diagonal.
         #[arg(long, default_value_t = 1e-6)]
         weld_tolerance: f64,
-        /// Print the counts as JSON.
+        /// Also scale and centre the result into [-1, 1]^3 (longest side; the codec's frame).
+        #[arg(long)]
+        normalize: bool,
+        /// Print the counts (and the result's `fingerprint`, `bbox_diagonal` of the input) as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the models of a Sweet Home 3D furniture catalog (.sh3f): number, name, the OBJ's
+    /// path inside it (read it as `CATALOG.sh3f!PATH`), creator and license.
+    Catalog {
+        /// The catalog.
+        catalog: PathBuf,
+        /// Print JSON (`license`, `pieces`: `number`, `name`, `model`, `creator`, `license`).
         #[arg(long)]
         json: bool,
     },
@@ -61,6 +73,9 @@ enum Command {
         /// Output mesh (.obj, .ply, .off or .ac).
         #[arg(short, long)]
         output: PathBuf,
+        /// Rotate it by a uniformly random rotation drawn with this seed.
+        #[arg(long)]
+        rotation_seed: Option<u64>,
     },
     /// Print a mesh's anchor token sequence (vertices and face centroids, normalised to
     /// [-1, 1]^3 and quantised to 1024 levels) and its statistics.
@@ -130,6 +145,9 @@ enum Command {
         /// mesh with known quads, for testing `tri2quad`).
         #[arg(long, global = true)]
         split_seed: Option<u64>,
+        /// Rotate it by a uniformly random rotation drawn with this seed.
+        #[arg(long, global = true)]
+        rotation_seed: Option<u64>,
     },
 }
 
@@ -147,7 +165,8 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Info { mesh, json } => info::run(&mesh, json),
-        Command::Clean { mesh, output, weld_tolerance, json } => clean::run(&mesh, &output, weld_tolerance, json),
+        Command::Clean { mesh, output, weld_tolerance, normalize, json } => clean::run(&mesh, &output, weld_tolerance, normalize, json),
+        Command::Catalog { catalog, json } => clean::catalog(&catalog, json),
         Command::Tokenize { mesh, mode, shared_vocab, json } => tokens::tokenize(&mesh, mode, shared_vocab, json),
         Command::Detokenize { tokens: input, output } => tokens::detokenize(&input, &output),
         Command::Eval(args) => eval::run(&args),
@@ -155,10 +174,10 @@ fn run(cli: Cli) -> Result<()> {
         Command::Sample { mesh, points, seed, output } => generate::sample(&mesh, points, seed, &output),
         Command::Tri2quad(args) => tri2quad::run(&args),
         Command::Matching { graph, greedy } => tri2quad::matching(&graph, greedy),
-        Command::Goldberg { m, n, output } => generate::goldberg(m, n, &output),
-        Command::Primitive { kind, output, split_seed } => {
+        Command::Goldberg { m, n, output, rotation_seed } => generate::goldberg(m, n, rotation_seed, &output),
+        Command::Primitive { kind, output, split_seed, rotation_seed } => {
             let output = output.ok_or_else(|| anyhow::anyhow!("`quadlink primitive` needs `-o OUT`"))?;
-            generate::primitive(&kind, split_seed, &output)
+            generate::primitive(&kind, split_seed, rotation_seed, &output)
         }
     }
 }

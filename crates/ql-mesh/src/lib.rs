@@ -38,6 +38,7 @@
 pub mod clean;
 pub mod edges;
 mod error;
+mod fingerprint;
 pub mod generators;
 mod geometry;
 mod halfedge;
@@ -57,6 +58,7 @@ pub use geometry::{
     planarity_deviation,
     polygon_area, unit_normal, vertex_centroid,
 };
+pub use fingerprint::{fingerprint, random_rotation, rotate_randomly};
 pub use halfedge::{FaceId, HalfEdgeId, HalfEdgeMesh, VertexId};
 pub use io::{MeshFormat, read_mesh, write_mesh};
 pub use nalgebra;
