@@ -412,3 +412,43 @@ fn clean_welds_an_ac3d_file_and_reports_every_change() {
     assert!(!refused.status.success());
     assert_eq!(std::fs::read(&input).unwrap(), before);
 }
+
+#[test]
+fn clean_normalize_fingerprints_the_shape_not_its_placement() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    run_ok(&["goldberg", "--m", "2", "--n", "1", "-o", &p("g.obj")]);
+    run_ok(&["goldberg", "--m", "2", "--n", "1", "--rotation-seed", "5", "-o", &p("r.obj")]);
+    run_ok(&["goldberg", "--m", "2", "--n", "1", "--rotation-seed", "5", "-o", &p("r2.ply")]);
+    let clean = |input: &str, out: &str| -> Value {
+        serde_json::from_str(&run_ok(&["clean", &p(input), "-o", &p(out), "--normalize", "--json"])).unwrap()
+    };
+    let (g, r, r2) = (clean("g.obj", "g1.obj"), clean("r.obj", "r1.obj"), clean("r2.ply", "r3.obj"));
+    let fp = g["fingerprint"].as_str().unwrap();
+    assert_eq!(fp.len(), 16);
+    assert_ne!(fp, r["fingerprint"].as_str().unwrap(), "a rotated copy is another shape");
+    assert_eq!(r["fingerprint"], r2["fingerprint"], "the same rotation through another format");
+    // The rotated Goldberg polyhedron keeps its topology; the output lies in [-1, 1]^3 and
+    // touches it on its longest side.
+    let info = info_json(&dir.path().join("r1.obj"));
+    assert_eq!((info["faces"].as_u64(), info["ngons"].as_u64()), (Some(72), Some(72)));
+    let (lo, hi) = (info["bbox_min"].as_array().unwrap(), info["bbox_max"].as_array().unwrap());
+    let extent = (0..3).map(|i| hi[i].as_f64().unwrap() - lo[i].as_f64().unwrap()).fold(0.0, f64::max);
+    assert!((extent - 2.0).abs() < 1e-9, "{extent}");
+    assert!(lo.iter().chain(hi).all(|v| v.as_f64().unwrap().abs() <= 1.0 + 1e-12));
+}
+
+#[test]
+fn catalog_lists_the_models_of_a_sweet_home_3d_catalog() {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../crates/ql-mesh/tests/fixtures/cube.sh3f");
+    let v: Value = serde_json::from_str(&run_ok(&["catalog", fixture.to_str().unwrap(), "--json"])).unwrap();
+    let pieces = v["pieces"].as_array().unwrap();
+    assert_eq!(pieces.len(), 1);
+    assert_eq!(pieces[0]["model"], "cube/cube.obj");
+    assert_eq!(pieces[0]["creator"], "QuadLink-rs");
+    let inner = format!("{}!{}", fixture.display(), pieces[0]["model"].as_str().unwrap());
+    assert_eq!(info_json(Path::new(&inner))["faces"], 6);
+    let bad = run(&["catalog", Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml").to_str().unwrap()]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("Cargo.toml"), "{}", String::from_utf8_lossy(&bad.stderr));
+}

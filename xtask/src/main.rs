@@ -18,13 +18,18 @@
 //! - `cargo xtask data artist | goldberg | primitives`: dataset folders (cleaned, filtered,
 //!   de-duplicated, normalised meshes with a manifest; the reserved evaluation meshes left
 //!   out). See [`data`].
+//! - `cargo xtask train anchors|links --data DIR --out RUN [--preset tiny|paper]`: a training
+//!   run (the `train` example of `benches/`: resolved config, manifest hash, loss CSV,
+//!   checkpoints, resumable) and its loss plot `RUN/loss.png`.
 
 mod assembly;
 mod bench;
 mod data;
 mod eval;
 mod models;
+mod plot;
 mod token;
+mod train;
 mod tri2quad;
 
 use anyhow::{Result, bail};
@@ -33,6 +38,7 @@ fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
         ["data", rest @ ..] => data::run(rest),
+        ["train", rest @ ..] => train::run(rest),
         ["bench", "info", rest @ ..] => bench::info(rest),
         ["bench", "token", rest @ ..] => token::run(rest),
         ["bench", "tri2quad", rest @ ..] => tri2quad::run(rest),
@@ -40,6 +46,6 @@ fn main() -> Result<()> {
         ["bench", "eval", rest @ ..] => eval::run(rest),
         ["bench", "assembly", rest @ ..] => assembly::run(rest),
         ["bench", "models", rest @ ..] => models::run(rest),
-        _ => bail!("usage: cargo xtask data artist|goldberg|primitives [options] | bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly | bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]"),
+        _ => bail!("usage: cargo xtask data artist|goldberg|primitives [options] | train anchors|links --data DIR --out RUN [options] | bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly | bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]"),
     }
 }

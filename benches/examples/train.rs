@@ -1,0 +1,265 @@
+//! `train`: trains Stage I (anchors) or Stage II (links) on a dataset folder written by
+//! `cargo xtask data …`. Run by `cargo xtask train`, which also plots the loss curve.
+//!
+//! ```text
+//! train anchors|links --data DIR --out RUN [--preset tiny|paper] [--backend flex|ndarray|wgpu]
+//!       [--epochs E | --steps N] [--batch B] [--lr X] [--warmup N] [--seed S]
+//!       [--checkpoint-every K] [--topology]
+//! ```
+//!
+//! The learning rate warms up linearly over `--warmup` steps (default 100) to `--lr` (default
+//! 1e-3 for the tiny preset, as the overfitting tests use, 1e-4 for the paper's) and then
+//! follows one cosine over the rest of the run down to a tenth.
+//!
+//! The run folder holds `run.json` (the command, the resolved model and training configuration,
+//! the seed, the dataset's manifest hash and the examples used), `skipped.tsv` (training meshes
+//! left out, with why: too long for the preset's context, or no negatives for the link loss),
+//! `loss.csv` (every step: loss, learning rate, items, seconds) and `checkpoint/` (weights,
+//! optimiser state, step and log; see `ql_models::checkpoint`). A run folder that already has a
+//! checkpoint is resumed from it, after checking that the dataset and configuration are the
+//! same.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail, ensure};
+use ql_models::checkpoint::{ModelKind, StepRecord, read_meta};
+use ql_models::data::{AnchorExample, LinkExample};
+use ql_models::{AnchorModelConfig, AnchorTrainer, Backend, LinkModelConfig, LinkTrainer, LrSchedule, Progress, TrainConfig, TripletSchedule};
+use ql_token::Vocab;
+use serde_json::{Value, json};
+
+/// `T_max` of the paper's topology conditioning.
+const T_MAX: f32 = 500.0;
+
+struct Args {
+    kind: ModelKind,
+    data: PathBuf,
+    out: PathBuf,
+    paper: bool,
+    backend: Backend,
+    epochs: usize,
+    steps: Option<usize>,
+    batch: usize,
+    seed: u64,
+    checkpoint_every: usize,
+    topology: bool,
+    lr: Option<f64>,
+    warmup: usize,
+}
+
+fn parse() -> Result<Args> {
+    let raw: Vec<String> = std::env::args().skip(1).collect();
+    let (kind, rest) = raw.split_first().context("usage: train anchors|links --data DIR --out RUN [options]")?;
+    let kind = match kind.as_str() {
+        "anchors" => ModelKind::Anchors,
+        "links" => ModelKind::Links,
+        other => bail!("unknown stage `{other}`: anchors or links"),
+    };
+    let mut a = Args {
+        kind,
+        data: PathBuf::new(),
+        out: PathBuf::new(),
+        paper: false,
+        backend: Backend::Flex,
+        epochs: 20,
+        steps: None,
+        batch: 4,
+        seed: 42,
+        checkpoint_every: 200,
+        topology: false,
+        lr: None,
+        warmup: 100,
+    };
+    let mut it = rest.iter();
+    while let Some(flag) = it.next() {
+        let mut value = || it.next().with_context(|| format!("{flag} needs a value"));
+        match flag.as_str() {
+            "--data" => a.data = PathBuf::from(value()?),
+            "--out" => a.out = PathBuf::from(value()?),
+            "--preset" => {
+                a.paper = match value()?.as_str() {
+                    "tiny" => false,
+                    "paper" => true,
+                    p => bail!("unknown preset `{p}`: tiny or paper"),
+                }
+            }
+            "--backend" => a.backend = Backend::from_name(value()?)?,
+            "--epochs" => a.epochs = value()?.parse().context("--epochs")?,
+            "--steps" => a.steps = Some(value()?.parse().context("--steps")?),
+            "--batch" => a.batch = value()?.parse().context("--batch")?,
+            "--seed" => a.seed = value()?.parse().context("--seed")?,
+            "--checkpoint-every" => a.checkpoint_every = value()?.parse().context("--checkpoint-every")?,
+            "--topology" => a.topology = true,
+            "--lr" => a.lr = Some(value()?.parse().context("--lr")?),
+            "--warmup" => a.warmup = value()?.parse().context("--warmup")?,
+            other => bail!("unknown option `{other}`"),
+        }
+    }
+    ensure!(!a.data.as_os_str().is_empty() && !a.out.as_os_str().is_empty(), "--data DIR and --out RUN are required");
+    ensure!(a.batch >= 1, "--batch must be at least 1");
+    Ok(a)
+}
+
+/// One training row of `manifest.tsv`.
+struct Row {
+    id: String,
+    file: PathBuf,
+    topology: Option<f32>,
+}
+
+/// The manifest's training rows and its FNV-1a 64 hash (as `dataset.json` records it).
+fn read_manifest(data: &Path) -> Result<(Vec<Row>, String)> {
+    let path = data.join("manifest.tsv");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {} (make one with `cargo xtask data …`)", path.display()))?;
+    let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3));
+    let mut lines = text.lines().enumerate();
+    let (_, header) = lines.next().with_context(|| format!("{}: empty", path.display()))?;
+    let columns: Vec<&str> = header.split('\t').collect();
+    let col = |name: &str| columns.iter().position(|c| *c == name).with_context(|| format!("{}: no `{name}` column", path.display()));
+    let (id, split, file, params) = (col("id")?, col("split")?, col("file")?, col("params")?);
+    let mut rows = Vec::new();
+    for (i, line) in lines {
+        let f: Vec<&str> = line.split('\t').collect();
+        ensure!(f.len() == columns.len(), "{}:{}: {} fields, the header has {}", path.display(), i + 1, f.len(), columns.len());
+        if f[split] != "train" {
+            continue;
+        }
+        // Goldberg rows carry `T=…` in their parameters.
+        let topology = f[params].split_whitespace().find_map(|p| p.strip_prefix("T=")).map(|t| t.parse::<f32>().map(|t| t / T_MAX));
+        let topology = topology.transpose().with_context(|| format!("{}:{}: a `T=` that is not a number", path.display(), i + 1))?;
+        rows.push(Row { id: f[id].to_string(), file: data.join(f[file]), topology });
+    }
+    ensure!(!rows.is_empty(), "{}: no `train` rows", path.display());
+    Ok((rows, format!("{hash:016x}")))
+}
+
+fn write_atomically(path: &Path, contents: &str) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, contents).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
+fn loss_csv(log: &[StepRecord]) -> String {
+    let mut s = String::from("step,loss,lr,items,seconds\n");
+    for r in log {
+        let _ = writeln!(s, "{},{:.6},{:.6e},{},{:.4}", r.step, r.loss, r.lr, r.items, r.seconds);
+    }
+    s
+}
+
+fn main() -> Result<()> {
+    let args = parse()?;
+    let (rows, manifest_hash) = read_manifest(&args.data)?;
+    let vocab = Vocab::default();
+    let device = args.backend.device()?;
+    let checkpoint = args.out.join("checkpoint");
+    let resuming = checkpoint.join("checkpoint.json").exists();
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+
+    let anchor_config = {
+        let c = if args.paper { AnchorModelConfig::paper(vocab.size() as usize) } else { AnchorModelConfig::tiny(vocab.size() as usize) };
+        c.with_topology(args.topology)
+    };
+    let link_config = if args.paper { LinkModelConfig::paper() } else { LinkModelConfig::tiny() };
+    let schedule = TripletSchedule::new();
+    let n_points = match args.kind {
+        ModelKind::Anchors => anchor_config.encoder.n_points,
+        ModelKind::Links => link_config.encoder.n_points,
+    };
+
+    // Examples: every training mesh that fits; the rest are listed with why.
+    let mut skipped = String::from("id\treason\n");
+    let mut anchors = Vec::new();
+    let mut links = Vec::new();
+    for (i, row) in rows.iter().enumerate() {
+        let mesh = ql_mesh::read_mesh(&row.file)?;
+        let seed = args.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let built = match args.kind {
+            ModelKind::Anchors => AnchorExample::from_mesh(&row.id, &mesh, vocab, n_points, seed, anchor_config.decoder.max_tokens).map(|mut e| {
+                e.topology = row.topology.filter(|_| args.topology);
+                anchors.push(e);
+            }),
+            ModelKind::Links => LinkExample::from_mesh(&row.id, &mesh, n_points, seed, schedule.candidates).map(|e| links.push(e)),
+        };
+        if let Err(e) = built {
+            writeln!(skipped, "{}\t{e}", row.id)?;
+        }
+    }
+    let n_examples = anchors.len() + links.len();
+    ensure!(n_examples > 0, "no training mesh fits the preset (see {})", args.out.join("skipped.tsv").display());
+    write_atomically(&args.out.join("skipped.tsv"), &skipped)?;
+    let steps = args.steps.unwrap_or_else(|| match args.kind {
+        ModelKind::Anchors => args.epochs * n_examples.div_ceil(args.batch),
+        ModelKind::Links => args.epochs * n_examples,
+    });
+    let lr = LrSchedule::new()
+        .with_lr(args.lr.unwrap_or(if args.paper { 1e-4 } else { 1e-3 }))
+        .with_warmup(args.warmup)
+        .with_cycle(steps.saturating_sub(args.warmup).max(1));
+    let train_config =
+        TrainConfig::new(steps).with_batch_size(args.batch).with_seed(args.seed).with_checkpoint_every(args.checkpoint_every).with_lr(lr);
+    let model_json: Value = match args.kind {
+        ModelKind::Anchors => serde_json::from_str(&anchor_config.to_string())?,
+        ModelKind::Links => serde_json::from_str(&link_config.to_string())?,
+    };
+    let run = json!({
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "stage": match args.kind { ModelKind::Anchors => "anchors", ModelKind::Links => "links" },
+        "preset": if args.paper { "paper" } else { "tiny" },
+        "backend": args.backend.name(),
+        "seed": args.seed,
+        "data": args.data.display().to_string(),
+        "manifest_fnv1a64": manifest_hash,
+        "training_rows": rows.len(),
+        "examples": n_examples,
+        "tokens_or_pairs": anchors.iter().map(|e| e.tokens.len()).sum::<usize>() + links.iter().map(|e| e.pairs.len()).sum::<usize>(),
+        "model": model_json,
+        "train": serde_json::from_str::<Value>(&train_config.to_string())?,
+        "triplet": serde_json::from_str::<Value>(&schedule.to_string())?,
+    });
+    let run_path = args.out.join("run.json");
+    if resuming {
+        let before: Value = serde_json::from_str(&std::fs::read_to_string(&run_path).with_context(|| format!("reading {}", run_path.display()))?)?;
+        for key in ["stage", "preset", "seed", "manifest_fnv1a64", "examples", "model", "train"] {
+            ensure!(before[key] == run[key], "{} was made with another `{key}` ({} then, {} now); use a new --out to start afresh", run_path.display(), before[key], run[key]);
+        }
+    } else {
+        write_atomically(&run_path, &(serde_json::to_string_pretty(&run)? + "\n"))?;
+    }
+
+    let autodiff = device.clone().autodiff();
+    let mut log: Vec<StepRecord> = if resuming { read_meta(&checkpoint, args.kind)?.log } else { Vec::new() };
+    let done = log.len();
+    let progress = Progress::new(steps, done, if args.kind == ModelKind::Anchors { "tokens" } else { "pairs" });
+    eprintln!(
+        "{} {} on {}: {n_examples} examples, {steps} steps{}",
+        run["stage"].as_str().unwrap_or_default(),
+        run["preset"].as_str().unwrap_or_default(),
+        args.backend.name(),
+        if resuming { format!(", resuming at step {done}") } else { String::new() }
+    );
+    let loss_path = args.out.join("loss.csv");
+    let mut observe = |r: &StepRecord| {
+        progress.observe(r);
+        log.push(r.clone());
+        if args.checkpoint_every > 0 && log.len() % args.checkpoint_every == 0 {
+            let _ = write_atomically(&loss_path, &loss_csv(&log));
+        }
+    };
+    match args.kind {
+        ModelKind::Anchors => {
+            let mut trainer = if resuming { AnchorTrainer::resume(&checkpoint, &autodiff)?.0 } else { AnchorTrainer::new(anchor_config, vocab, train_config, &autodiff) };
+            trainer.train(&anchors, vocab, Some(&checkpoint), &mut observe)?;
+        }
+        ModelKind::Links => {
+            let mut trainer = if resuming { LinkTrainer::resume(&checkpoint, &autodiff)? } else { LinkTrainer::new(link_config, train_config, &autodiff) };
+            trainer.train(&links, &schedule, Some(&checkpoint), &mut observe)?;
+        }
+    }
+    progress.finish();
+    write_atomically(&loss_path, &loss_csv(&log))?;
+    let last = log.iter().rev().take(20).map(|r| r.loss).sum::<f64>() / log.len().clamp(1, 20) as f64;
+    println!("{}", json!({ "run": args.out.display().to_string(), "steps": log.len(), "final_loss_mean20": last }));
+    Ok(())
+}

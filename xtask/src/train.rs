@@ -1,0 +1,48 @@
+//! `cargo xtask train anchors|links --data DIR --out RUN [--preset tiny|paper] [--release] [options]`:
+//! runs the `train` example of `benches/` (see its docs for the run folder and the options,
+//! which are passed on), then plots `RUN/loss.csv` into `RUN/loss.png`.
+//!
+//! By default the example is the copy `cargo test --workspace --no-run` builds (dependencies
+//! at opt-level 2, the test build's features), so training costs no second build of burn;
+//! `--release` builds it in release mode instead.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, Result, ensure};
+
+use crate::bench::{root, target_dir};
+use crate::plot::log_plot;
+
+pub fn run(args: &[&str]) -> Result<()> {
+    let release = args.contains(&"--release");
+    let pass: Vec<&str> = args.iter().copied().filter(|a| *a != "--release").collect();
+    let out = pass.windows(2).find(|w| w[0] == "--out").map(|w| PathBuf::from(w[1])).context(
+        "usage: cargo xtask train anchors|links --data DIR --out RUN [--preset tiny|paper] [--backend flex|ndarray|wgpu] [--epochs E | --steps N] [--batch B] [--seed S] [--topology] [--release]",
+    )?;
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let build: &[&str] = if release { &["build", "--release", "-p", "ql-benches", "--example", "train"] } else { &["test", "--workspace", "--no-run"] };
+    let ok = Command::new(&cargo).args(build).current_dir(root()).status()?.success();
+    ensure!(ok, "building the train example failed");
+    let bin = target_dir().join(if release { "release" } else { "debug" }).join("examples/train");
+    let status = Command::new(&bin).args(&pass).env("CUBECL_AUTOTUNE_LEVEL", "minimal").status().with_context(|| format!("running {}", bin.display()))?;
+    ensure!(status.success(), "training failed ({status})");
+    plot_loss(&out.join("loss.csv"), &out.join("loss.png"))?;
+    println!("wrote {}", out.join("loss.png").display());
+    Ok(())
+}
+
+/// Reads `step,loss,…` rows and plots the loss per step (thin) and its 50-step running mean.
+pub(crate) fn plot_loss(csv: &Path, png: &Path) -> Result<()> {
+    let text = std::fs::read_to_string(csv).with_context(|| format!("reading {}", csv.display()))?;
+    let mut points = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let mut f = line.split(',');
+        let parse = |v: Option<&str>| v.and_then(|v| v.parse::<f64>().ok()).with_context(|| format!("{}:{}: bad row `{line}`", csv.display(), i + 1));
+        points.push((parse(f.next())?, parse(f.next())?));
+    }
+    ensure!(!points.is_empty(), "{}: no steps", csv.display());
+    let window = 50.min(points.len());
+    let mean: Vec<(f64, f64)> = (window - 1..points.len()).map(|i| (points[i].0, points[i + 1 - window..=i].iter().map(|p| p.1).sum::<f64>() / window as f64)).collect();
+    log_plot(&[(&points, [170, 190, 230]), (&mean, [20, 60, 160])], 800, 450, png)
+}
