@@ -2,6 +2,7 @@
 //! `cargo xtask data …`. Run by `cargo xtask train`, which also plots the loss curve.
 //!
 //! ```text
+//! train export --anchors RUN_A --links RUN_L --out MODEL [--full]
 //! train anchors|links --data DIR --out RUN [--preset tiny|paper] [--backend flex|ndarray|wgpu]
 //!       [--epochs E | --steps N] [--batch B] [--lr X] [--warmup N] [--seed S]
 //!       [--checkpoint-every K] [--topology]
@@ -148,7 +149,41 @@ fn loss_csv(log: &[StepRecord]) -> String {
     s
 }
 
+/// `train export`: the model folder `quadlink generate --model` reads (`anchors/`, `links/`),
+/// from two runs' checkpoints, weights in half precision unless `--full`.
+fn export(rest: &[String]) -> Result<()> {
+    let (mut anchors, mut links, mut out, mut half) = (None, None, None, true);
+    let mut it = rest.iter();
+    while let Some(flag) = it.next() {
+        let mut value = || it.next().map(PathBuf::from).with_context(|| format!("{flag} needs a value"));
+        match flag.as_str() {
+            "--anchors" => anchors = Some(value()?),
+            "--links" => links = Some(value()?),
+            "--out" => out = Some(value()?),
+            "--full" => half = false,
+            other => bail!("unknown option `{other}`"),
+        }
+    }
+    let usage = "usage: train export --anchors RUN_A --links RUN_L --out MODEL [--full]";
+    let (anchors, links, out) = (anchors.context(usage)?, links.context(usage)?, out.context(usage)?);
+    let device = Backend::Flex.device()?;
+    for (run, kind, name) in [(&anchors, ModelKind::Anchors, "anchors"), (&links, ModelKind::Links, "links")] {
+        ql_models::export_model(&run.join("checkpoint"), &out.join(name), kind, half, &device)?;
+        for file in ["run.json", "loss.csv"] {
+            if run.join(file).exists() {
+                std::fs::copy(run.join(file), out.join(name).join(file)).with_context(|| format!("copying {}", run.join(file).display()))?;
+            }
+        }
+    }
+    println!("{}", json!({ "model": out.display().to_string(), "half_precision": half }));
+    Ok(())
+}
+
 fn main() -> Result<()> {
+    let raw: Vec<String> = std::env::args().skip(1).collect();
+    if raw.first().is_some_and(|a| a == "export") {
+        return export(&raw[1..]);
+    }
     let args = parse()?;
     let (rows, manifest_hash) = read_manifest(&args.data)?;
     let vocab = Vocab::default();

@@ -18,7 +18,7 @@ pub(crate) fn target_dir() -> PathBuf {
 /// Builds the release `quadlink` and returns its path.
 pub(crate) fn build_quadlink() -> Result<PathBuf> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let status = Command::new(cargo).args(["build", "--release", "-p", "ql-cli", "--bin", "quadlink"]).current_dir(root()).status()?;
+    let status = Command::new(cargo).args(["build", "--release", "-p", "ql-cli", "--no-default-features", "--bin", "quadlink"]).current_dir(root()).status()?;
     ensure!(status.success(), "cargo build --release -p ql-cli failed");
     Ok(target_dir().join("release").join("quadlink"))
 }

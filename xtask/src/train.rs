@@ -1,6 +1,8 @@
 //! `cargo xtask train anchors|links --data DIR --out RUN [--preset tiny|paper] [--release] [options]`:
 //! runs the `train` example of `benches/` (see its docs for the run folder and the options,
 //! which are passed on), then plots `RUN/loss.csv` into `RUN/loss.png`.
+//! `cargo xtask train export --anchors RUN_A --links RUN_L --out MODEL [--full]` writes the
+//! model folder `quadlink generate --model` reads (half-precision weights unless `--full`).
 //!
 //! By default the example is the copy `cargo test --workspace --no-run` builds (dependencies
 //! at opt-level 2, the test build's features), so training costs no second build of burn;
@@ -17,6 +19,7 @@ use crate::plot::log_plot;
 pub fn run(args: &[&str]) -> Result<()> {
     let release = args.contains(&"--release");
     let pass: Vec<&str> = args.iter().copied().filter(|a| *a != "--release").collect();
+    let exporting = pass.first() == Some(&"export");
     let out = pass.windows(2).find(|w| w[0] == "--out").map(|w| PathBuf::from(w[1])).context(
         "usage: cargo xtask train anchors|links --data DIR --out RUN [--preset tiny|paper] [--backend flex|ndarray|wgpu] [--epochs E | --steps N] [--batch B] [--seed S] [--topology] [--release]",
     )?;
@@ -27,6 +30,9 @@ pub fn run(args: &[&str]) -> Result<()> {
     let bin = target_dir().join(if release { "release" } else { "debug" }).join("examples/train");
     let status = Command::new(&bin).args(&pass).env("CUBECL_AUTOTUNE_LEVEL", "minimal").status().with_context(|| format!("running {}", bin.display()))?;
     ensure!(status.success(), "training failed ({status})");
+    if exporting {
+        return Ok(());
+    }
     plot_loss(&out.join("loss.csv"), &out.join("loss.png"))?;
     println!("wrote {}", out.join("loss.png").display());
     Ok(())

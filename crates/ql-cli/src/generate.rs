@@ -152,7 +152,7 @@ fn parse_points(s: &str, flag: &str) -> Result<Vec<[f64; 2]>> {
 }
 
 /// Parses `N` comma-separated values (`1,2.5,3`), as the size and segment flags take them.
-fn parse_list<T: std::str::FromStr, const N: usize>(s: &str) -> Result<[T; N], String>
+pub fn parse_list<T: std::str::FromStr, const N: usize>(s: &str) -> Result<[T; N], String>
 where
     T::Err: std::fmt::Display,
 {
@@ -168,4 +168,15 @@ pub fn sample(mesh: &Path, n_points: usize, seed: u64, output: &Path) -> Result<
     let s = ql_mesh::sample_surface(&m, &ql_mesh::SampleConfig { n_points, seed })?;
     let cloud = ql_mesh::PolyMesh::new(s.points, Vec::new())?.with_normals(s.normals)?;
     write_mesh(output, &cloud)
+}
+
+/// `quadlink render`: a PNG of a mesh to look at.
+pub fn render(mesh: &Path, output: &Path, size: [usize; 2], view: [f64; 3]) -> Result<()> {
+    refuse_overwrite(output, &[mesh])?;
+    anyhow::ensure!(size[0] > 0 && size[1] > 0 && size[0] * size[1] <= 100_000_000, "--size {}x{} is not a usable image size", size[0], size[1]);
+    let m = ql_mesh::read_mesh(mesh)?;
+    let config = ql_mesh::RenderConfig { width: size[0], height: size[1], view_from: ql_mesh::nalgebra::Vector3::from(view) };
+    ql_mesh::render(&m, &config).write_png(output)?;
+    eprintln!("wrote {}", output.display());
+    Ok(())
 }

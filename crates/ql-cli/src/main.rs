@@ -6,6 +6,8 @@ mod eval;
 mod generate;
 mod info;
 mod output;
+#[cfg(feature = "models")]
+mod pipeline;
 mod reassemble;
 mod tokens;
 mod tri2quad;
@@ -25,6 +27,10 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Generate a quad-dominant mesh from a point cloud (or a mesh, sampled): Stage I anchors,
+    /// Stage II links, Stage III faces; prints QR, and CD/HD when the input is a mesh.
+    #[cfg(feature = "models")]
+    Generate(pipeline::Args),
     /// Print counts, face arities, quad ratio, boundary and non-manifold edges, components and
     /// the bounding box of a mesh (OBJ, PLY, OFF or AC3D).
     Info {
@@ -134,6 +140,21 @@ enum Command {
         #[arg(long)]
         greedy: bool,
     },
+    /// Render a mesh to a PNG to look at: flat shading, quads blue, triangles orange, larger
+    /// polygons green, edges dark, faces seen from behind darker.
+    Render {
+        /// The mesh file.
+        mesh: PathBuf,
+        /// Output PNG.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Image size `W,H` in pixels.
+        #[arg(long, default_value = "800,600", value_parser = generate::parse_list::<usize, 2>)]
+        size: [usize; 2],
+        /// Direction the camera looks from, `X,Y,Z`.
+        #[arg(long, default_value = "1.2,-1.6,1", value_parser = generate::parse_list::<f64, 3>)]
+        view: [f64; 3],
+    },
     /// Write a quad-dominant primitive.
     Primitive {
         #[command(subcommand)]
@@ -164,6 +185,8 @@ fn main() -> std::process::ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        #[cfg(feature = "models")]
+        Command::Generate(args) => pipeline::run(&args),
         Command::Info { mesh, json } => info::run(&mesh, json),
         Command::Clean { mesh, output, weld_tolerance, normalize, json } => clean::run(&mesh, &output, weld_tolerance, normalize, json),
         Command::Catalog { catalog, json } => clean::catalog(&catalog, json),
@@ -174,6 +197,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Sample { mesh, points, seed, output } => generate::sample(&mesh, points, seed, &output),
         Command::Tri2quad(args) => tri2quad::run(&args),
         Command::Matching { graph, greedy } => tri2quad::matching(&graph, greedy),
+        Command::Render { mesh, output, size, view } => generate::render(&mesh, &output, size, view),
         Command::Goldberg { m, n, output, rotation_seed } => generate::goldberg(m, n, rotation_seed, &output),
         Command::Primitive { kind, output, split_seed, rotation_seed } => {
             let output = output.ok_or_else(|| anyhow::anyhow!("`quadlink primitive` needs `-o OUT`"))?;

@@ -176,3 +176,49 @@ mod tests {
         assert!(matches!(sample_surface(&m, &SampleConfig { n_points: 1, seed: 0 }), Err(MeshError::Degenerate(_))));
     }
 }
+
+/// Unit normals of a point cloud by principal component analysis: at each point, the direction
+/// of least variance of its `k` nearest points (itself included), turned to point away from the
+/// cloud's centroid.
+///
+/// The orientation rule suits closed, roughly star-shaped objects (the shapes a generator is
+/// asked for); on deep concavities it can point inwards. A point whose neighbourhood has no
+/// least-variance direction (all neighbours coincide) gets the direction from the centroid.
+///
+/// ```
+/// use ql_mesh::{estimate_normals, sample_surface, SampleConfig, generators::{box_mesh, BoxParams}};
+///
+/// let b = box_mesh(&BoxParams { size: [2.0, 2.0, 2.0], segments: [2, 2, 2] })?;
+/// let s = sample_surface(&b, &SampleConfig { n_points: 2000, seed: 1 })?;
+/// let est = estimate_normals(&s.points, 12);
+/// let agree = est.iter().zip(&s.normals).filter(|(a, b)| a.dot(b) > 0.9).count();
+/// assert!(agree > 1700, "{agree}"); // points near the box's edges see two faces
+/// assert!(est.iter().zip(&s.normals).all(|(a, b)| a.dot(b) > 0.0)); // all outward
+/// # Ok::<(), ql_mesh::MeshError>(())
+/// ```
+pub fn estimate_normals(points: &[Point3<f64>], k: usize) -> Vec<Vector3<f64>> {
+    if points.is_empty() {
+        return Vec::new();
+    }
+    let centroid = points.iter().fold(Vector3::zeros(), |acc, p| acc + p.coords) / points.len() as f64;
+    let tree = crate::kdtree::KdTree::build(points);
+    let mut near = Vec::new();
+    points
+        .iter()
+        .map(|p| {
+            tree.nearest_k(p, k.max(3), &mut near);
+            let mean = near.iter().fold(Vector3::zeros(), |acc, &(i, _)| acc + points[i as usize].coords) / near.len().max(1) as f64;
+            let mut cov = nalgebra::Matrix3::zeros();
+            for &(i, _) in &near {
+                let d = points[i as usize].coords - mean;
+                cov += d * d.transpose();
+            }
+            let outward = p.coords - centroid;
+            let eig = nalgebra::SymmetricEigen::new(cov);
+            let (smallest, _) = eig.eigenvalues.iter().enumerate().fold((0, f64::INFINITY), |b, (i, &v)| if v < b.1 { (i, v) } else { b });
+            let n: Vector3<f64> = eig.eigenvectors.column(smallest).into_owned();
+            let n = if n.norm() > 0.0 && eig.eigenvalues.iter().any(|&v| v > 0.0) { n.normalize() } else { outward.try_normalize(0.0).unwrap_or(Vector3::z()) };
+            if n.dot(&outward) < 0.0 { -n } else { n }
+        })
+        .collect()
+}

@@ -18,6 +18,7 @@ fn written(mesh: &PolyMesh, format: MeshFormat, ply: PlyEncoding) -> Vec<u8> {
         MeshFormat::Ply => write_ply(&mut out, mesh, ply).unwrap(),
         MeshFormat::Off => write_off(&mut out, mesh).unwrap(),
         MeshFormat::Ac3d => write_ac3d(&mut out, mesh).unwrap(),
+        MeshFormat::Xyz => ql_mesh::io::write_xyz(&mut out, mesh).unwrap(),
     }
     out
 }
@@ -69,10 +70,29 @@ proptest! {
         }
     }
 
+    /// Point clouds round-trip through XYZ bit for bit (normals are stored unit length).
+    #[test]
+    fn point_clouds_round_trip_through_xyz(mesh in random_mesh()) {
+        let cloud = PolyMesh::new(mesh.positions().to_vec(), Vec::new()).unwrap();
+        let cloud = match mesh.normals() {
+            Some(n) if n.iter().all(|v| v.norm() > 1e-3) => cloud.with_normals(n.iter().map(|v| v.normalize()).collect()).unwrap(),
+            _ => cloud,
+        };
+        let bytes = written(&cloud, MeshFormat::Xyz, PlyEncoding::Ascii);
+        let back = parse_mesh(&bytes, MeshFormat::Xyz, Path::new("mem")).unwrap();
+        prop_assert_eq!(back.positions(), cloud.positions());
+        prop_assert_eq!(back.normals().is_some(), cloud.normals().is_some());
+        if let (Some(a), Some(b)) = (back.normals(), cloud.normals()) {
+            for (a, b) in a.iter().zip(b) {
+                prop_assert!((a - b).norm() < 1e-12);
+            }
+        }
+    }
+
     /// No byte string makes a reader panic: each either parses or returns a `Parse` error.
     #[test]
     fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
-        for format in [MeshFormat::Obj, MeshFormat::Ply, MeshFormat::Off, MeshFormat::Ac3d] {
+        for format in [MeshFormat::Obj, MeshFormat::Ply, MeshFormat::Off, MeshFormat::Ac3d, MeshFormat::Xyz] {
             if let Err(e) = parse_mesh(&bytes, format, Path::new("noise")) {
                 prop_assert!(matches!(e, MeshError::Parse { .. }), "{e}");
             }

@@ -12,6 +12,8 @@
 //!   centroid; [`triplet`] has its hard-negative loss.
 //! - [`AnchorTrainer`] and [`LinkTrainer`] train and checkpoint them; [`generate`] samples,
 //!   by default through [`HostHourglass`], the decoding step as plain loops on the host.
+//! - [`QuadLinkModel`] loads both stages from one folder and predicts anchors and their link
+//!   embeddings for a point cloud ([`pipeline`]), the input of Stage III.
 //! - The library takes a [`Device`](burn::tensor::Device); [`Backend`] maps a name (`flex`,
 //!   `ndarray`, `wgpu`: cargo features of this crate) to one.
 //!
@@ -37,6 +39,7 @@ pub mod host;
 pub mod hourglass;
 pub mod layers;
 pub mod link;
+pub mod pipeline;
 pub mod sample;
 pub mod schedule;
 pub mod train;
@@ -49,9 +52,10 @@ pub use error::ModelError;
 pub use hourglass::{Hourglass, HourglassConfig};
 pub use host::{HostHourglass, HostState};
 pub use link::{LinkModel, LinkModelConfig};
+pub use pipeline::{Prediction, QuadLinkModel};
 pub use sample::{DecodePath, Generated, SamplerConfig, generate};
 pub use schedule::LrSchedule;
-pub use train::{AnchorTrainer, LinkTrainer, Progress, TrainConfig, load_anchor_model, load_link_model};
+pub use train::{AnchorTrainer, LinkTrainer, Progress, TrainConfig, export_model, load_anchor_model, load_link_model};
 pub use triplet::TripletSchedule;
 
 /// Reads a float tensor back to the host as `f32`s (row-major).

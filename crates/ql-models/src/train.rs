@@ -188,6 +188,49 @@ impl<M: Module, C> Trainer<M, C> {
     }
 }
 
+/// Loads weights saved at any float precision into `module`, cast to the module's (so an
+/// exported half-precision model loads like a training checkpoint).
+fn load_weights<M: Module>(module: M, weights: &Path) -> Result<M, ModelError> {
+    let record = burn::store::ModuleRecord::load(weights).map_err(|e| record_error(weights, e))?.cast_to_module_dtype();
+    module.try_load_record(record).map_err(|e| record_error(weights, e))
+}
+
+/// Casts every float parameter of a module to one dtype.
+struct CastFloats(burn::tensor::DType);
+
+impl burn::module::ModuleMapper for CastFloats {
+    fn map_float<const D: usize>(&mut self, param: burn::module::Param<Tensor<D>>) -> burn::module::Param<Tensor<D>> {
+        let dtype = self.0;
+        param.map(|t| t.cast(dtype))
+    }
+}
+
+/// Writes a model-only copy of checkpoint `src` to `dst` (its `checkpoint.json`, `config.json`
+/// and weights; no optimiser state, so it cannot resume training), the weights stored as 16-bit
+/// floats when `half` (half the size; loading casts them back, see [`load_anchor_model`]).
+/// This is how the model that ships with the repository is made from a training run.
+///
+/// # Errors
+/// What loading `src` reports; [`ModelError::Io`] if `dst` cannot be written.
+pub fn export_model(src: &Path, dst: &Path, kind: ModelKind, half: bool, device: &Device) -> Result<(), ModelError> {
+    let meta = checkpoint::read_meta(src, kind)?;
+    checkpoint::write_atomically(dst, |tmp| {
+        checkpoint::write_json(&tmp.join("checkpoint.json"), &meta)?;
+        let config = tmp.join("config.json");
+        std::fs::copy(src.join("config.json"), &config).map_err(|e| ModelError::io(&config, e))?;
+        let weights = tmp.join("model.bpk");
+        match kind {
+            ModelKind::Anchors => cast_save(load_anchor_model(src, device)?.0, half, &weights),
+            ModelKind::Links => cast_save(load_link_model(src, device)?.0, half, &weights),
+        }
+    })
+}
+
+fn cast_save<M: Module>(model: M, half: bool, weights: &Path) -> Result<(), ModelError> {
+    let model = if half { model.map(&mut CastFloats(burn::tensor::DType::F16)) } else { model };
+    model.save_file(weights).map_err(|e| record_error(weights, e))
+}
+
 fn save_config(config: &impl Config, path: &Path) -> Result<(), ModelError> {
     config.save(path).map_err(|e| ModelError::io(path, e))
 }
@@ -285,8 +328,7 @@ pub fn load_anchor_model(dir: &Path, device: &Device) -> Result<(AnchorModel, An
             message: format!("the decoder has {} tokens but the tokenizer `{}` has {}", config.decoder.vocab_size, vocab.layout, vocab.size()),
         });
     }
-    let weights = dir.join("model.bpk");
-    let model = config.init(device).try_load_file(&weights).map_err(|e| record_error(&weights, e))?;
+    let model = load_weights(config.init(device), &dir.join("model.bpk"))?;
     Ok((model, config, vocab, meta))
 }
 
@@ -355,8 +397,7 @@ impl LinkTrainer {
 pub fn load_link_model(dir: &Path, device: &Device) -> Result<(LinkModel, LinkModelConfig, CheckpointMeta), ModelError> {
     let meta = checkpoint::read_meta(dir, ModelKind::Links)?;
     let config: LinkModelConfig = load_config(&dir.join("config.json"))?;
-    let weights = dir.join("model.bpk");
-    let model = config.init(device).try_load_file(&weights).map_err(|e| record_error(&weights, e))?;
+    let model = load_weights(config.init(device), &dir.join("model.bpk"))?;
     Ok((model, config, meta))
 }
 

@@ -300,3 +300,58 @@ fn topology_conditioning_and_sampled_queries_shape_the_context() {
     let index = Tensor::<2, Int>::from_data(TensorData::new(vec![0i64, 5, 9, 40, 63], [1, 5]), &device);
     assert_eq!(encoder.forward(points, Some(index)).dims(), [1, 5, 32]);
 }
+
+#[test]
+fn a_model_folder_loads_and_predicts_anchors_with_unit_embeddings() {
+    let vocab = Vocab::default();
+    let device = device().autodiff();
+    let dir = tempfile::tempdir().expect("temp dir");
+    AnchorTrainer::new(small_config(vocab), vocab, TrainConfig::new(1), &device).save(&dir.path().join("anchors"), vocab).expect("save anchors");
+    let link_config = LinkModelConfig::new(PointEncoderConfig::new(32, 8, 2, 64, 1, 64), 32, 2, 64, 1, 16);
+    LinkTrainer::new(link_config, TrainConfig::new(1), &device).save(&dir.path().join("links")).expect("save links");
+
+    let inner = device.clone().inner();
+    let model = ql_models::QuadLinkModel::load(dir.path(), &inner).expect("load");
+    let points = random_points(64, 3);
+    let sampler = SamplerConfig::new().with_seed(5).with_max_tokens(Some(60));
+    let p = model.predict(&points, None, &sampler).expect("predict");
+    assert_eq!(p.generated.anchors.vertices.len(), p.vertices.len());
+    assert_eq!((p.vertex_embeddings.len(), p.centroid_embeddings.len()), (p.vertices.len() * 16, p.centroids.len() * 16));
+    assert!(p.vertices.iter().chain(&p.centroids).all(|q| q.coords.iter().all(|c| c.abs() < 1.0)));
+    for row in p.vertex_embeddings.chunks(16).chain(p.centroid_embeddings.chunks(16)) {
+        let norm: f32 = row.iter().map(|x| x * x).sum::<f32>().sqrt();
+        assert!((norm - 1.0).abs() < 1e-4, "{norm}");
+    }
+    // Same seed, same prediction; a ragged cloud is an error.
+    let again = model.predict(&points, None, &sampler).expect("predict");
+    assert_eq!((again.generated.tokens, again.vertex_embeddings), (p.generated.tokens, p.vertex_embeddings));
+    assert!(matches!(model.predict(&points[..7], None, &sampler), Err(ModelError::Example { .. })));
+    // A folder without a links checkpoint names what is missing.
+    std::fs::remove_dir_all(dir.path().join("links")).unwrap();
+    let err = ql_models::QuadLinkModel::load(dir.path(), &inner).unwrap_err().to_string();
+    assert!(err.contains("links"), "{err}");
+}
+
+#[test]
+fn half_precision_exports_load_and_give_nearly_the_same_logits() {
+    let vocab = Vocab::default();
+    let device = device().autodiff();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (run, export) = (dir.path().join("run"), dir.path().join("export"));
+    AnchorTrainer::new(small_config(vocab), vocab, TrainConfig::new(1), &device).save(&run, vocab).expect("save");
+    let inner = device.clone().inner();
+    ql_models::export_model(&run, &export, ModelKind::Anchors, true, &inner).expect("export");
+    assert!(!export.join("optimizer.bpk").exists(), "an export holds no optimiser state");
+    let full = std::fs::metadata(run.join("model.bpk")).unwrap().len();
+    let half = std::fs::metadata(export.join("model.bpk")).unwrap().len();
+    assert!(half * 10 < full * 6, "half-precision weights: {half} bytes against {full}");
+    let (a, ..) = load_anchor_model(&run, &inner).expect("load run");
+    let (b, _, b_vocab, meta) = load_anchor_model(&export, &inner).expect("load export");
+    assert_eq!((b_vocab, meta.step), (vocab, 0));
+    let points = random_points(32, 1);
+    let ids = random_tokens(30, vocab, 2);
+    let logits = |m: &ql_models::AnchorModel| to_vec(m.forward(points_tensor(&points, &inner), None, tokens_tensor(&ids, &inner)));
+    let (la, lb) = (logits(&a), logits(&b));
+    let diff = max_abs_diff(&la, &lb);
+    assert!(diff > 0.0 && diff < 0.05, "f16 weights moved the logits by {diff}");
+}

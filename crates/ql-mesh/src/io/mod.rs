@@ -1,4 +1,4 @@
-//! Reading and writing OBJ, PLY (ASCII and binary), OFF and AC3D, with atomic writes; reading
+//! Reading and writing OBJ, PLY (ASCII and binary), OFF, AC3D and XYZ point clouds, with atomic writes; reading
 //! the OBJ models of Sweet Home 3D catalogs ([`Sh3fCatalog`]).
 //!
 //! Every reader takes the file's bytes and a path for its errors, and returns a
@@ -11,7 +11,9 @@ mod ac3d;
 mod obj;
 mod off;
 mod ply;
+mod png;
 mod sh3f;
+mod xyz;
 mod zip;
 
 use std::fs::File;
@@ -22,7 +24,9 @@ pub use ac3d::{Ac3dMesh, Ac3dReport, read_ac3d, write_ac3d};
 pub use obj::{ObjGroup, ObjMesh, read_obj, read_obj_lenient, write_obj};
 pub use off::{read_off, write_off};
 pub use ply::{PlyEncoding, read_ply, write_ply, write_ply_labeled_points};
+pub use png::write_png;
 pub use sh3f::{Sh3fCatalog, Sh3fPiece};
+pub use xyz::{read_xyz, write_xyz};
 
 use crate::{Location, MeshError, PolyMesh};
 
@@ -37,6 +41,8 @@ pub enum MeshFormat {
     Off,
     /// AC3D (`.ac`).
     Ac3d,
+    /// XYZ point clouds (`.xyz`: points, optional normals, no faces).
+    Xyz,
 }
 
 impl MeshFormat {
@@ -51,6 +57,7 @@ impl MeshFormat {
             Some("ply") => Ok(Self::Ply),
             Some("off") => Ok(Self::Off),
             Some("ac") => Ok(Self::Ac3d),
+            Some("xyz") => Ok(Self::Xyz),
             _ => Err(MeshError::UnknownFormat { path: path.to_path_buf() }),
         }
     }
@@ -65,6 +72,7 @@ pub fn parse_mesh(bytes: &[u8], format: MeshFormat, path: &Path) -> Result<PolyM
         MeshFormat::Obj => read_obj(bytes, path).map(|o| o.mesh),
         MeshFormat::Ply => read_ply(bytes, path),
         MeshFormat::Off => read_off(bytes, path),
+        MeshFormat::Xyz => read_xyz(bytes, path),
         MeshFormat::Ac3d => {
             let ac = read_ac3d(bytes, path)?;
             match ac.report.dropped.first() {
@@ -138,6 +146,7 @@ pub fn write_mesh_to(out: &mut impl Write, format: MeshFormat, mesh: &PolyMesh) 
         MeshFormat::Ply => write_ply(out, mesh, PlyEncoding::BinaryLittleEndian),
         MeshFormat::Off => write_off(out, mesh),
         MeshFormat::Ac3d => write_ac3d(out, mesh),
+        MeshFormat::Xyz => write_xyz(out, mesh),
     }
 }
 

@@ -2,27 +2,13 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::sync::OnceLock;
 
 use serde_json::Value;
 
-/// The `quadlink` binary of the profile these tests were built with, built (or confirmed up
-/// to date) once per test process so a stale binary is never tested.
+/// The `quadlink` binary cargo built for these tests (with the workspace's features, so no
+/// second build of its dependencies).
 fn quadlink() -> PathBuf {
-    static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| {
-        let exe = std::env::current_exe().unwrap();
-        let profile_dir = exe.parent().and_then(Path::parent).unwrap().to_path_buf();
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let mut cmd = Command::new(cargo);
-        cmd.args(["build", "--quiet", "-p", "ql-cli", "--bin", "quadlink"]);
-        if profile_dir.file_name().is_some_and(|n| n == "release") {
-            cmd.arg("--release");
-        }
-        assert!(cmd.status().unwrap().success(), "building quadlink failed");
-        profile_dir.join(format!("quadlink{}", std::env::consts::EXE_SUFFIX))
-    })
-    .clone()
+    PathBuf::from(env!("CARGO_BIN_EXE_quadlink"))
 }
 
 fn run(args: &[&str]) -> Output {
@@ -440,7 +426,7 @@ fn clean_normalize_fingerprints_the_shape_not_its_placement() {
 
 #[test]
 fn catalog_lists_the_models_of_a_sweet_home_3d_catalog() {
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../crates/ql-mesh/tests/fixtures/cube.sh3f");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../ql-mesh/tests/fixtures/cube.sh3f");
     let v: Value = serde_json::from_str(&run_ok(&["catalog", fixture.to_str().unwrap(), "--json"])).unwrap();
     let pieces = v["pieces"].as_array().unwrap();
     assert_eq!(pieces.len(), 1);

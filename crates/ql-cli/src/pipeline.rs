@@ -1,0 +1,201 @@
+//! `quadlink generate`: a point cloud (or a mesh, sampled) to a quad-dominant mesh through
+//! Stage I (anchors), Stage II (link embeddings) and Stage III (face assembly).
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use ql_assembly::{AssemblyConfig, AssemblyInput, Retrieval, assemble};
+use ql_mesh::clean::{CleanConfig, clean};
+use ql_mesh::nalgebra::{Point3, Vector3};
+use ql_mesh::{Normalization, PolyMesh, SampleConfig, estimate_normals, farthest_point_sampling, mesh_stats, read_mesh, sample_surface};
+use ql_models::{Backend, QuadLinkModel, SamplerConfig};
+use serde_json::json;
+
+use crate::output::{refuse_overwrite, write_json, write_mesh};
+
+/// `T_max` of the paper's topology conditioning.
+const T_MAX: f32 = 500.0;
+
+/// Arguments of `quadlink generate`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// A point cloud (.ply or .xyz, normals optional) or a mesh (.obj, .ply, .off, .ac), which
+    /// is sampled.
+    input: PathBuf,
+    /// Output mesh (.obj, .ply, .off or .ac), in the input's frame.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Model folder (`anchors/`, `links/` checkpoints); default: `$QUADLINK_MODEL`, else the
+    /// model that ships with the repository (`models/tiny`).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Seed of the surface sample and of the token draws.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Softmax temperature of the anchor tokens (0: greedy).
+    #[arg(long, default_value_t = 0.5)]
+    temperature: f64,
+    /// Tokens kept by top-k filtering (0 keeps all).
+    #[arg(long, default_value_t = 20)]
+    top_k: usize,
+    /// Nucleus mass of top-p filtering.
+    #[arg(long, default_value_t = 0.95)]
+    top_p: f64,
+    /// Goldberg index T for a topology-conditioned model.
+    #[arg(long)]
+    topology: Option<u32>,
+    /// Face arities in the order Stage III tries them (`6,5` for Goldberg polyhedra).
+    #[arg(long, value_delimiter = ',', default_values_t = [4, 3])]
+    arities: Vec<usize>,
+    /// burn backend: flex (CPU), ndarray (CPU) or wgpu (GPU), as built.
+    #[arg(long, default_value = "flex")]
+    backend: String,
+    /// Write the report as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// The folder `--model` names, or `$QUADLINK_MODEL`, or the repository's own model.
+pub fn model_dir(explicit: Option<&Path>) -> PathBuf {
+    if let Some(dir) = explicit {
+        return dir.to_path_buf();
+    }
+    if let Some(dir) = std::env::var_os("QUADLINK_MODEL") {
+        return PathBuf::from(dir);
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/tiny")
+}
+
+fn stage(message: &str) -> Result<ProgressBar> {
+    let bar = ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} {msg} {elapsed}")?);
+    bar.set_message(message.to_string());
+    bar.enable_steady_tick(Duration::from_millis(100));
+    Ok(bar)
+}
+
+/// What `generate` made, for `demo` and the report.
+pub struct Output {
+    /// The mesh in the input's frame.
+    pub mesh: PolyMesh,
+    /// The report (`--json`).
+    pub report: serde_json::Value,
+}
+
+pub fn run(a: &Args) -> Result<()> {
+    refuse_overwrite(&a.output, &[&a.input])?;
+    if let Some(j) = &a.json {
+        refuse_overwrite(j, &[&a.input])?;
+    }
+    let input = read_mesh(&a.input)?;
+    let out = generate(&input, &a.input.display().to_string(), a)?;
+    write_mesh(&a.output, &out.mesh)?;
+    print_report(&out.report);
+    if let Some(j) = &a.json {
+        write_json(j, &out.report, &[&a.input])?;
+    }
+    Ok(())
+}
+
+pub fn print_report(r: &serde_json::Value) {
+    let f = |k: &str| r[k].as_f64().map_or("-".to_string(), |v| format!("{v:.4}"));
+    println!(
+        "anchors: {} vertices, {} centroids ({} tokens{})",
+        r["vertices"],
+        r["centroids"],
+        r["tokens"],
+        if r["finished"] == true { "" } else { ", stopped at the length limit" }
+    );
+    println!("faces: {} ({} quads, {} triangles, {} other); QR {}; centroids assembled {}", r["faces"], r["quads"], r["triangles"], r["ngons"], f("quad_ratio"), f("recon_rate"));
+    if !r["cd"].is_null() {
+        println!("against the input (normalised to [-1, 1]^3): CD {}, HD {}", f("cd"), f("hd"));
+    }
+    println!("seconds: stage I {}, stage II {}, stage III {}", f("seconds_stage_1"), f("seconds_stage_2"), f("seconds_stage_3"));
+}
+
+/// Stages I–III on `input` (a mesh, sampled; or a cloud); `name` names it in errors.
+pub fn generate(input: &PolyMesh, name: &str, a: &Args) -> Result<Output> {
+    let dir = model_dir(a.model.as_deref());
+    if !dir.join("anchors").is_dir() || !dir.join("links").is_dir() {
+        bail!(
+            "no model at {} (it needs `anchors/` and `links/` checkpoints); pass --model DIR, set QUADLINK_MODEL, or train one with `cargo xtask train`",
+            dir.display()
+        );
+    }
+    let backend = Backend::from_name(&a.backend)?;
+    let device = backend.device()?;
+    let bar = stage("loading the model")?;
+    let model = QuadLinkModel::load(&dir, &device).with_context(|| format!("loading the model in {}", dir.display()))?;
+    bar.finish_and_clear();
+    let n_points = model.n_points();
+
+    // The model's frame: the input's bounding box scaled into [-1, 1]^3.
+    let frame = Normalization::of_points(input.positions()).with_context(|| format!("{name}: no extent to normalise"))?;
+    let is_mesh = input.n_faces() > 0;
+    let (positions, normals): (Vec<Point3<f64>>, Vec<Vector3<f64>>) = if is_mesh {
+        let unit = frame.apply_mesh(input)?;
+        let s = sample_surface(&unit, &SampleConfig { n_points, seed: a.seed })?;
+        (s.points, s.normals)
+    } else {
+        let points: Vec<Point3<f64>> = input.positions().iter().map(|&p| frame.apply(p)).collect();
+        let normals = match input.normals() {
+            Some(n) => n.to_vec(),
+            None => estimate_normals(&points, 16),
+        };
+        if points.len() <= n_points {
+            (points, normals)
+        } else {
+            let keep = farthest_point_sampling(&points, n_points, 0)?;
+            (keep.iter().map(|&i| points[i]).collect(), keep.iter().map(|&i| normals[i]).collect())
+        }
+    };
+    let cloud: Vec<f32> = positions.iter().zip(&normals).flat_map(|(p, n)| [p.x, p.y, p.z, n.x, n.y, n.z].map(|v| v as f32)).collect();
+
+    let sampler = SamplerConfig::new().with_seed(a.seed).with_temperature(a.temperature).with_top_k(a.top_k).with_top_p(a.top_p);
+    let bar = stage("stage I and II: anchors and their links")?;
+    let p = model.predict(&cloud, a.topology.map(|t| t as f32 / T_MAX), &sampler)?;
+    bar.finish_and_clear();
+
+    let bar = stage("stage III: faces")?;
+    let start = Instant::now();
+    let config = AssemblyConfig { arities: a.arities.clone(), ..AssemblyConfig::default() };
+    let retrieval = Retrieval::Embeddings { vertices: &p.vertex_embeddings, centroids: &p.centroid_embeddings, dim: p.dim };
+    let assembly = assemble(&AssemblyInput { vertices: &p.vertices, centroids: &p.centroids, retrieval }, &config)?;
+    // Predicted vertices no face uses are dropped (with exact duplicates; nothing is welded).
+    let (unit_mesh, _) = clean(&assembly.mesh, &CleanConfig { weld_tolerance: 0.0 });
+    let stage_3 = start.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+
+    let (cd, hd) = if is_mesh && unit_mesh.n_faces() > 0 {
+        let bar = stage("comparing with the input")?;
+        let d = ql_eval::chamfer_hausdorff(&unit_mesh, &frame.apply_mesh(input)?, &ql_eval::ChamferConfig::default())?;
+        bar.finish_and_clear();
+        (Some(d.cd), Some(d.hd))
+    } else {
+        (None, None)
+    };
+    let s = mesh_stats(&unit_mesh);
+    let report = json!({
+        "input": name,
+        "model": dir.display().to_string(),
+        "seed": a.seed,
+        "temperature": a.temperature,
+        "tokens": p.generated.tokens.len(),
+        "finished": p.generated.finished,
+        "vertices": p.vertices.len(),
+        "centroids": p.centroids.len(),
+        "faces": s.faces,
+        "quads": s.quads,
+        "triangles": s.triangles,
+        "ngons": s.ngons,
+        "quad_ratio": s.quad_ratio,
+        "recon_rate": assembly.recon_rate,
+        "cd": cd,
+        "hd": hd,
+        "seconds_stage_1": p.seconds[0],
+        "seconds_stage_2": p.seconds[1],
+        "seconds_stage_3": stage_3,
+    });
+    Ok(Output { mesh: frame.invert_mesh(&unit_mesh)?, report })
+}

@@ -1,0 +1,109 @@
+//! Stages I and II together: a trained model folder (`anchors/` and `links/` checkpoints)
+//! turned into anchors and their link embeddings for one point cloud, ready for Stage III
+//! ([`ql-assembly`](https://docs.rs/ql-assembly)).
+//!
+//! Everything here works in the model's normalised `[-1, 1]^3` frame; mapping a cloud into it
+//! and the mesh back out is the caller's ([`ql_mesh::Normalization`]).
+
+use std::path::Path;
+use std::time::Instant;
+
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use ql_mesh::{LEVELS, dequantize_point, nalgebra::Point3};
+use ql_token::Vocab;
+
+use crate::checkpoint::CheckpointMeta;
+use crate::link::{CENTROID, VERTEX};
+use crate::{AnchorModel, AnchorModelConfig, Generated, LinkModel, LinkModelConfig, ModelError, SamplerConfig, generate, load_anchor_model, load_link_model};
+
+/// A trained QuadLink model: Stage I and Stage II, loaded from one folder.
+#[derive(Debug)]
+pub struct QuadLinkModel {
+    /// Stage I.
+    pub anchors: AnchorModel,
+    /// Its configuration.
+    pub anchor_config: AnchorModelConfig,
+    /// Its checkpoint's metadata (step, loss log).
+    pub anchor_meta: CheckpointMeta,
+    /// Stage II.
+    pub links: LinkModel,
+    /// Its configuration.
+    pub link_config: LinkModelConfig,
+    /// Its checkpoint's metadata.
+    pub link_meta: CheckpointMeta,
+    /// The anchor vocabulary Stage I was trained with.
+    pub vocab: Vocab,
+    device: Device,
+}
+
+/// What Stages I and II predict for one point cloud.
+#[derive(Clone, Debug)]
+pub struct Prediction {
+    /// Stage I's sequence and decoded (quantised) anchors.
+    pub generated: Generated,
+    /// The vertices, dequantised to the centres of their cells.
+    pub vertices: Vec<Point3<f64>>,
+    /// The face centroids, dequantised.
+    pub centroids: Vec<Point3<f64>>,
+    /// Unit link embeddings of the vertices, `vertices.len() × dim` row-major.
+    pub vertex_embeddings: Vec<f32>,
+    /// Unit link embeddings of the centroids, `centroids.len() × dim`.
+    pub centroid_embeddings: Vec<f32>,
+    /// The embedding dimension.
+    pub dim: usize,
+    /// Wall seconds of Stage I (encoder and decoding) and Stage II.
+    pub seconds: [f64; 2],
+}
+
+impl QuadLinkModel {
+    /// Loads `dir/anchors` and `dir/links` onto `device`.
+    ///
+    /// # Errors
+    /// What [`load_anchor_model`] and [`load_link_model`] report (the file, and what is
+    /// wrong with it); [`ModelError::Config`] if the two models expect different point clouds.
+    pub fn load(dir: &Path, device: &Device) -> Result<Self, ModelError> {
+        let (anchors, anchor_config, vocab, anchor_meta) = load_anchor_model(&dir.join("anchors"), device)?;
+        let (links, link_config, link_meta) = load_link_model(&dir.join("links"), device)?;
+        Ok(Self { anchors, anchor_config, anchor_meta, links, link_config, link_meta, vocab, device: device.clone() })
+    }
+
+    /// Points per cloud the encoders were configured for.
+    pub fn n_points(&self) -> usize {
+        self.anchor_config.encoder.n_points
+    }
+
+    /// Stage I then Stage II for `points` (`[n, 6]` row-major: normalised position, unit
+    /// normal); `topology` is `T / T_max` for a topology-conditioned model.
+    ///
+    /// # Errors
+    /// [`ModelError::Example`] for an empty or ragged cloud; what [`generate`] reports.
+    pub fn predict(&self, points: &[f32], topology: Option<f32>, sampler: &SamplerConfig) -> Result<Prediction, ModelError> {
+        if points.is_empty() || points.len() % 6 != 0 {
+            return Err(ModelError::Example { name: "point cloud".into(), message: format!("{} floats are not rows of 6", points.len()) });
+        }
+        let start = Instant::now();
+        let generated = generate(&self.anchors, points, topology, self.vocab, sampler, &self.device)?;
+        let stage_1 = start.elapsed().as_secs_f64();
+        let start = Instant::now();
+        let to_point = |q: &ql_token::QPoint| dequantize_point([u32::from(q.x), u32::from(q.y), u32::from(q.z)], LEVELS);
+        let vertices: Vec<Point3<f64>> = generated.anchors.vertices.iter().map(to_point).collect();
+        let centroids: Vec<Point3<f64>> = generated.anchors.centroids.iter().map(to_point).collect();
+        let dim = self.links.embed_dim();
+        let a = vertices.len() + centroids.len();
+        let (mut vertex_embeddings, mut centroid_embeddings) = (Vec::new(), Vec::new());
+        if a > 0 {
+            let positions: Vec<f32> = vertices.iter().chain(&centroids).flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+            let kinds: Vec<i64> = std::iter::repeat_n(VERTEX, vertices.len()).chain(std::iter::repeat_n(CENTROID, centroids.len())).collect();
+            let n = points.len() / 6;
+            let e = self.links.forward(
+                Tensor::<3>::from_data(TensorData::new(points.to_vec(), [1, n, 6]), &self.device),
+                Tensor::<3>::from_data(TensorData::new(positions, [1, a, 3]), &self.device),
+                Tensor::<2, Int>::from_data(TensorData::new(kinds, [1, a]), &self.device),
+            );
+            let mut all = crate::to_vec(e);
+            centroid_embeddings = all.split_off(vertices.len() * dim);
+            vertex_embeddings = all;
+        }
+        Ok(Prediction { generated, vertices, centroids, vertex_embeddings, centroid_embeddings, dim, seconds: [stage_1, start.elapsed().as_secs_f64()] })
+    }
+}
