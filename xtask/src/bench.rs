@@ -84,9 +84,15 @@ pub(crate) fn machine() -> String {
 /// Replaces the text between `<!-- bench:NAME -->` and `<!-- /bench:NAME -->` in
 /// `docs/BENCHMARKS.md`, writing the file atomically.
 pub(crate) fn update_section(name: &str, body: &str) -> Result<()> {
-    let path = root().join("docs/BENCHMARKS.md");
+    update_doc_section("docs/BENCHMARKS.md", "bench", name, body)
+}
+
+/// Replaces the text between `<!-- TAG:NAME -->` and `<!-- /TAG:NAME -->` in the workspace
+/// file `doc`, writing it atomically.
+pub(crate) fn update_doc_section(doc: &str, tag: &str, name: &str, body: &str) -> Result<()> {
+    let path = root().join(doc);
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let (open, close) = (format!("<!-- bench:{name} -->"), format!("<!-- /bench:{name} -->"));
+    let (open, close) = (format!("<!-- {tag}:{name} -->"), format!("<!-- /{tag}:{name} -->"));
     let (Some(start), Some(end)) = (text.find(&open), text.find(&close)) else {
         bail!("{} has no `{open}` … `{close}` section", path.display());
     };

@@ -20,12 +20,16 @@
 //!   out). See [`data`].
 //! - `cargo xtask train anchors|links --data DIR --out RUN [--preset tiny|paper]`: a training
 //!   run (the `train` example of `benches/`: resolved config, manifest hash, loss CSV,
-//!   checkpoints, resumable) and its loss plot `RUN/loss.png`.
+//!   checkpoints, resumable) and its loss plot `RUN/loss.png`; `train export` makes the model
+//!   folder `quadlink generate` reads.
+//! - `cargo xtask eval --model MODEL --data DIR`: the paper's Table 1 columns on a dataset's
+//!   test split, into `docs/RESULTS.md`.
 
 mod assembly;
 mod bench;
 mod data;
 mod eval;
+mod evaluate;
 mod models;
 mod plot;
 mod token;
@@ -39,6 +43,7 @@ fn main() -> Result<()> {
     match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
         ["data", rest @ ..] => data::run(rest),
         ["train", rest @ ..] => train::run(rest),
+        ["eval", rest @ ..] => evaluate::run(rest),
         ["bench", "info", rest @ ..] => bench::info(rest),
         ["bench", "token", rest @ ..] => token::run(rest),
         ["bench", "tri2quad", rest @ ..] => tri2quad::run(rest),
@@ -46,6 +51,6 @@ fn main() -> Result<()> {
         ["bench", "eval", rest @ ..] => eval::run(rest),
         ["bench", "assembly", rest @ ..] => assembly::run(rest),
         ["bench", "models", rest @ ..] => models::run(rest),
-        _ => bail!("usage: cargo xtask data artist|goldberg|primitives [options] | train anchors|links --data DIR --out RUN [options] | bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly | bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]"),
+        _ => bail!("usage: cargo xtask data artist|goldberg|primitives [options] | train anchors|links|export [options] | eval --model MODEL --data DIR [options] | bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly | bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]"),
     }
 }

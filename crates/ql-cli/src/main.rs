@@ -31,6 +31,10 @@ enum Command {
     /// Stage II links, Stage III faces; prints QR, and CD/HD when the input is a mesh.
     #[cfg(feature = "models")]
     Generate(pipeline::Args),
+    /// Generate from a bundled example shape with the model that ships with the repository, and
+    /// write the input and the result as OBJ and as PNG renders to look at.
+    #[cfg(feature = "models")]
+    Demo(pipeline::DemoArgs),
     /// Print counts, face arities, quad ratio, boundary and non-manifold edges, components and
     /// the bounding box of a mesh (OBJ, PLY, OFF or AC3D).
     Info {
@@ -187,6 +191,8 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         #[cfg(feature = "models")]
         Command::Generate(args) => pipeline::run(&args),
+        #[cfg(feature = "models")]
+        Command::Demo(args) => pipeline::demo(&args),
         Command::Info { mesh, json } => info::run(&mesh, json),
         Command::Clean { mesh, output, weld_tolerance, normalize, json } => clean::run(&mesh, &output, weld_tolerance, normalize, json),
         Command::Catalog { catalog, json } => clean::catalog(&catalog, json),

@@ -27,6 +27,16 @@ pub struct Args {
     /// Output mesh (.obj, .ply, .off or .ac), in the input's frame.
     #[arg(short, long)]
     output: PathBuf,
+    #[command(flatten)]
+    options: Options,
+    /// Write the report as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// The model and sampling options `generate` and `demo` share.
+#[derive(Debug, clap::Args)]
+pub struct Options {
     /// Model folder (`anchors/`, `links/` checkpoints); default: `$QUADLINK_MODEL`, else the
     /// model that ships with the repository (`models/tiny`).
     #[arg(long)]
@@ -52,9 +62,6 @@ pub struct Args {
     /// burn backend: flex (CPU), ndarray (CPU) or wgpu (GPU), as built.
     #[arg(long, default_value = "flex")]
     backend: String,
-    /// Write the report as JSON here.
-    #[arg(long)]
-    json: Option<PathBuf>,
 }
 
 /// The folder `--model` names, or `$QUADLINK_MODEL`, or the repository's own model.
@@ -89,7 +96,7 @@ pub fn run(a: &Args) -> Result<()> {
         refuse_overwrite(j, &[&a.input])?;
     }
     let input = read_mesh(&a.input)?;
-    let out = generate(&input, &a.input.display().to_string(), a)?;
+    let out = generate(&input, &a.input.display().to_string(), &a.options)?;
     write_mesh(&a.output, &out.mesh)?;
     print_report(&out.report);
     if let Some(j) = &a.json {
@@ -115,7 +122,7 @@ pub fn print_report(r: &serde_json::Value) {
 }
 
 /// Stages I–III on `input` (a mesh, sampled; or a cloud); `name` names it in errors.
-pub fn generate(input: &PolyMesh, name: &str, a: &Args) -> Result<Output> {
+pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let dir = model_dir(a.model.as_deref());
     if !dir.join("anchors").is_dir() || !dir.join("links").is_dir() {
         bail!(
@@ -197,5 +204,39 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Args) -> Result<Output> {
         "seconds_stage_2": p.seconds[1],
         "seconds_stage_3": stage_3,
     });
+    if unit_mesh.n_faces() == 0 {
+        eprintln!("warning: stage III assembled no face from {} vertices and {} centroids", p.vertices.len(), p.centroids.len());
+    }
     Ok(Output { mesh: frame.invert_mesh(&unit_mesh)?, report })
+}
+
+/// The demo's shape: a held-out mesh of the procedural test split (`cargo xtask data
+/// primitives`, CC0), bundled in the binary.
+const DEMO_SHAPE: &str = include_str!("../assets/demo.obj");
+
+/// Arguments of `quadlink demo`.
+#[derive(Debug, clap::Args)]
+pub struct DemoArgs {
+    /// Folder for `input.obj`, `input.png`, `output.obj`, `output.png` and `report.json`
+    /// (created; the demo's own files in it are replaced).
+    #[arg(short, long, default_value = "quadlink-demo")]
+    output: PathBuf,
+    #[command(flatten)]
+    options: Options,
+}
+
+pub fn demo(a: &DemoArgs) -> Result<()> {
+    let input = ql_mesh::io::read_obj(DEMO_SHAPE.as_bytes(), Path::new("demo.obj"))?.mesh;
+    let out = generate(&input, "the bundled demo shape", &a.options)?;
+    std::fs::create_dir_all(&a.output).with_context(|| format!("creating {}", a.output.display()))?;
+    let config = ql_mesh::RenderConfig::default();
+    let file = |name: &str| a.output.join(name);
+    write_mesh(&file("input.obj"), &input)?;
+    ql_mesh::render(&input, &config).write_png(&file("input.png"))?;
+    write_mesh(&file("output.obj"), &out.mesh)?;
+    ql_mesh::render(&out.mesh, &config).write_png(&file("output.png"))?;
+    write_json(&file("report.json"), &out.report, &[])?;
+    print_report(&out.report);
+    println!("wrote input.obj, input.png (the shape), output.obj, output.png (the generated mesh: quads blue, triangles orange) and report.json in {}", a.output.display());
+    Ok(())
 }

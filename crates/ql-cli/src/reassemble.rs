@@ -40,9 +40,12 @@ pub struct Args {
     /// Dimension of the oracle embedding.
     #[arg(long, default_value_t = 64)]
     dim: usize,
-    /// Seed of the oracle embedding.
+    /// Seed of the oracle embedding (and of the surface sample the learned link model sees).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Model folder for `--retrieval model` (its `links/` checkpoint embeds the anchors).
+    #[arg(long)]
+    model: Option<PathBuf>,
     /// Write the report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -55,6 +58,10 @@ pub enum Space {
     Euclidean,
     /// Oracle membership embedding (blocked brute force).
     Oracle,
+    /// The learned Stage II link embedding of a trained model (`--model`; the paper's latent
+    /// retrieval).
+    #[cfg(feature = "models")]
+    Model,
 }
 
 fn sorted_sets(mesh: &PolyMesh) -> HashSet<Vec<u32>> {
@@ -83,13 +90,18 @@ pub fn run(a: &Args) -> Result<()> {
     let original = read_mesh(&a.mesh)?;
     let (mesh, _) = normalize(&original).with_context(|| format!("normalising {}", a.mesh.display()))?;
     let centroids: Vec<_> = (0..mesh.n_faces()).map(|f| vertex_centroid(&mesh.face_positions(f))).collect();
-    let (ev, ec) = match a.retrieval {
-        Space::Oracle => oracle_embedding(&mesh, a.dim, a.seed),
-        Space::Euclidean => (Vec::new(), Vec::new()),
+    let (ev, ec, dim) = match a.retrieval {
+        Space::Oracle => {
+            let (v, c) = oracle_embedding(&mesh, a.dim, a.seed);
+            (v, c, a.dim.max(4))
+        }
+        Space::Euclidean => (Vec::new(), Vec::new(), 0),
+        #[cfg(feature = "models")]
+        Space::Model => learned_embedding(a, &mesh, &centroids)?,
     };
     let retrieval = match a.retrieval {
         Space::Euclidean => Retrieval::Euclidean,
-        Space::Oracle => Retrieval::Embeddings { vertices: &ev, centroids: &ec, dim: a.dim.max(4) },
+        _ => Retrieval::Embeddings { vertices: &ev, centroids: &ec, dim },
     };
     let out = assemble(&AssemblyInput { vertices: mesh.positions(), centroids: &centroids, retrieval }, &config)?;
     // The same faces over the input's own (unnormalised) vertices.
@@ -149,4 +161,15 @@ pub fn run(a: &Args) -> Result<()> {
         write_json(path, &report, &[&a.mesh, &a.output as &Path])?;
     }
     Ok(())
+}
+
+/// The trained link model's embeddings of a normalised mesh's own anchors.
+#[cfg(feature = "models")]
+fn learned_embedding(a: &Args, mesh: &PolyMesh, centroids: &[ql_mesh::nalgebra::Point3<f64>]) -> Result<(Vec<f32>, Vec<f32>, usize)> {
+    let dir = crate::pipeline::model_dir(a.model.as_deref());
+    let model = ql_models::QuadLinkModel::load(&dir, &ql_models::Backend::Flex.device()?).with_context(|| format!("loading the model in {}", dir.display()))?;
+    let s = ql_mesh::sample_surface(mesh, &ql_mesh::SampleConfig { n_points: model.link_config.encoder.n_points, seed: a.seed })?;
+    let points: Vec<f32> = s.points.iter().zip(&s.normals).flat_map(|(p, n)| [p.x, p.y, p.z, n.x, n.y, n.z].map(|v| v as f32)).collect();
+    let (v, c) = model.embed(&points, mesh.positions(), centroids);
+    Ok((v, c, model.links.embed_dim()))
 }

@@ -132,51 +132,6 @@ pub fn farthest_point_sampling(points: &[Point3<f64>], k: usize, start: usize) -
     Ok(chosen)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::generators::{BoxParams, box_mesh};
-
-    #[test]
-    fn same_seed_same_points_other_seed_other_points() {
-        let cube = box_mesh(&BoxParams { size: [1.0, 2.0, 3.0], segments: [1, 2, 3] }).unwrap();
-        let a = sample_surface(&cube, &SampleConfig { n_points: 100, seed: 5 }).unwrap();
-        let b = sample_surface(&cube, &SampleConfig { n_points: 100, seed: 5 }).unwrap();
-        let c = sample_surface(&cube, &SampleConfig { n_points: 100, seed: 6 }).unwrap();
-        assert_eq!(a, b);
-        assert_ne!(a.points, c.points);
-    }
-
-    #[test]
-    fn samples_are_area_weighted() {
-        // A 1 × 1 × 9 box: the four long sides hold 36 of its 38 area units.
-        let b = box_mesh(&BoxParams { size: [1.0, 1.0, 9.0], segments: [1, 1, 1] }).unwrap();
-        let s = sample_surface(&b, &SampleConfig { n_points: 20_000, seed: 3 }).unwrap();
-        let on_caps = s.points.iter().filter(|p| (p.z.abs() - 4.5).abs() < 1e-12).count();
-        let share = on_caps as f64 / 20_000.0;
-        // Binomial standard deviation at p = 2/38 and n = 20000 is 0.0016; allow 5 sigma.
-        assert!((share - 2.0 / 38.0).abs() < 0.008, "cap share {share}");
-        // Normals point outward on a box centred at the origin.
-        assert!(s.points.iter().zip(&s.normals).all(|(p, n)| p.coords.dot(n) > 0.0));
-    }
-
-    #[test]
-    fn fps_spreads_out() {
-        let pts: Vec<_> = (0..100).map(|i| Point3::new(f64::from(i % 10), f64::from(i / 10), 0.0)).collect();
-        let idx = farthest_point_sampling(&pts, 4, 0).unwrap();
-        let mut corners: Vec<_> = idx.iter().map(|&i| (pts[i].x as i32, pts[i].y as i32)).collect();
-        corners.sort();
-        assert_eq!(corners, vec![(0, 0), (0, 9), (9, 0), (9, 9)]);
-        assert!(farthest_point_sampling(&pts, 1, 100).is_err());
-    }
-
-    #[test]
-    fn faceless_mesh_is_an_error() {
-        let m = PolyMesh::new(vec![Point3::origin()], vec![]).unwrap();
-        assert!(matches!(sample_surface(&m, &SampleConfig { n_points: 1, seed: 0 }), Err(MeshError::Degenerate(_))));
-    }
-}
-
 /// Unit normals of a point cloud by principal component analysis: at each point, the direction
 /// of least variance of its `k` nearest points (itself included), turned to point away from the
 /// cloud's centroid.
@@ -221,4 +176,49 @@ pub fn estimate_normals(points: &[Point3<f64>], k: usize) -> Vec<Vector3<f64>> {
             if n.dot(&outward) < 0.0 { -n } else { n }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::generators::{BoxParams, box_mesh};
+
+    #[test]
+    fn same_seed_same_points_other_seed_other_points() {
+        let cube = box_mesh(&BoxParams { size: [1.0, 2.0, 3.0], segments: [1, 2, 3] }).unwrap();
+        let a = sample_surface(&cube, &SampleConfig { n_points: 100, seed: 5 }).unwrap();
+        let b = sample_surface(&cube, &SampleConfig { n_points: 100, seed: 5 }).unwrap();
+        let c = sample_surface(&cube, &SampleConfig { n_points: 100, seed: 6 }).unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a.points, c.points);
+    }
+
+    #[test]
+    fn samples_are_area_weighted() {
+        // A 1 × 1 × 9 box: the four long sides hold 36 of its 38 area units.
+        let b = box_mesh(&BoxParams { size: [1.0, 1.0, 9.0], segments: [1, 1, 1] }).unwrap();
+        let s = sample_surface(&b, &SampleConfig { n_points: 20_000, seed: 3 }).unwrap();
+        let on_caps = s.points.iter().filter(|p| (p.z.abs() - 4.5).abs() < 1e-12).count();
+        let share = on_caps as f64 / 20_000.0;
+        // Binomial standard deviation at p = 2/38 and n = 20000 is 0.0016; allow 5 sigma.
+        assert!((share - 2.0 / 38.0).abs() < 0.008, "cap share {share}");
+        // Normals point outward on a box centred at the origin.
+        assert!(s.points.iter().zip(&s.normals).all(|(p, n)| p.coords.dot(n) > 0.0));
+    }
+
+    #[test]
+    fn fps_spreads_out() {
+        let pts: Vec<_> = (0..100).map(|i| Point3::new(f64::from(i % 10), f64::from(i / 10), 0.0)).collect();
+        let idx = farthest_point_sampling(&pts, 4, 0).unwrap();
+        let mut corners: Vec<_> = idx.iter().map(|&i| (pts[i].x as i32, pts[i].y as i32)).collect();
+        corners.sort();
+        assert_eq!(corners, vec![(0, 0), (0, 9), (9, 0), (9, 9)]);
+        assert!(farthest_point_sampling(&pts, 1, 100).is_err());
+    }
+
+    #[test]
+    fn faceless_mesh_is_an_error() {
+        let m = PolyMesh::new(vec![Point3::origin()], vec![]).unwrap();
+        assert!(matches!(sample_surface(&m, &SampleConfig { n_points: 1, seed: 0 }), Err(MeshError::Degenerate(_))));
+    }
 }

@@ -15,9 +15,10 @@ pub enum ModelError {
     /// A checkpoint whose metadata does not parse or does not fit the model it is loaded into.
     #[error("{path}: {message}")]
     Checkpoint { path: PathBuf, message: String },
-    /// An I/O failure on a file.
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    /// An I/O failure on a file. (The error is part of the message rather than a `source`,
+    /// so chains printed with `{:#}` do not repeat it.)
+    #[error("{path}: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
     /// A training example that cannot be built from a mesh.
     #[error("{name}: {message}")]
     Example { name: String, message: String },
@@ -36,7 +37,7 @@ pub enum ModelError {
 }
 
 impl ModelError {
-    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Self::Io { path: path.into(), source }
+    pub(crate) fn io(path: impl Into<PathBuf>, error: std::io::Error) -> Self {
+        Self::Io { path: path.into(), error }
     }
 }

@@ -88,22 +88,30 @@ impl QuadLinkModel {
         let to_point = |q: &ql_token::QPoint| dequantize_point([u32::from(q.x), u32::from(q.y), u32::from(q.z)], LEVELS);
         let vertices: Vec<Point3<f64>> = generated.anchors.vertices.iter().map(to_point).collect();
         let centroids: Vec<Point3<f64>> = generated.anchors.centroids.iter().map(to_point).collect();
+        let (vertex_embeddings, centroid_embeddings) = self.embed(points, &vertices, &centroids);
+        let dim = self.links.embed_dim();
+        Ok(Prediction { generated, vertices, centroids, vertex_embeddings, centroid_embeddings, dim, seconds: [stage_1, start.elapsed().as_secs_f64()] })
+    }
+
+    /// Stage II alone: unit link embeddings (`dim` floats per row) of `vertices` and
+    /// `centroids` for the shape sampled as `points` (`[n, 6]`, normalised), e.g. a mesh's own
+    /// anchors for the paper's retrieval ablation.
+    pub fn embed(&self, points: &[f32], vertices: &[Point3<f64>], centroids: &[Point3<f64>]) -> (Vec<f32>, Vec<f32>) {
         let dim = self.links.embed_dim();
         let a = vertices.len() + centroids.len();
-        let (mut vertex_embeddings, mut centroid_embeddings) = (Vec::new(), Vec::new());
-        if a > 0 {
-            let positions: Vec<f32> = vertices.iter().chain(&centroids).flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
-            let kinds: Vec<i64> = std::iter::repeat_n(VERTEX, vertices.len()).chain(std::iter::repeat_n(CENTROID, centroids.len())).collect();
-            let n = points.len() / 6;
-            let e = self.links.forward(
-                Tensor::<3>::from_data(TensorData::new(points.to_vec(), [1, n, 6]), &self.device),
-                Tensor::<3>::from_data(TensorData::new(positions, [1, a, 3]), &self.device),
-                Tensor::<2, Int>::from_data(TensorData::new(kinds, [1, a]), &self.device),
-            );
-            let mut all = crate::to_vec(e);
-            centroid_embeddings = all.split_off(vertices.len() * dim);
-            vertex_embeddings = all;
+        if a == 0 || points.len() < 6 {
+            return (Vec::new(), Vec::new());
         }
-        Ok(Prediction { generated, vertices, centroids, vertex_embeddings, centroid_embeddings, dim, seconds: [stage_1, start.elapsed().as_secs_f64()] })
+        let positions: Vec<f32> = vertices.iter().chain(centroids).flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+        let kinds: Vec<i64> = std::iter::repeat_n(VERTEX, vertices.len()).chain(std::iter::repeat_n(CENTROID, centroids.len())).collect();
+        let n = points.len() / 6;
+        let e = self.links.forward(
+            Tensor::<3>::from_data(TensorData::new(points[..6 * n].to_vec(), [1, n, 6]), &self.device),
+            Tensor::<3>::from_data(TensorData::new(positions, [1, a, 3]), &self.device),
+            Tensor::<2, Int>::from_data(TensorData::new(kinds, [1, a]), &self.device),
+        );
+        let mut all = crate::to_vec(e);
+        let centroid_part = all.split_off(vertices.len() * dim);
+        (all, centroid_part)
     }
 }

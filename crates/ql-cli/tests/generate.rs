@@ -1,0 +1,97 @@
+//! End to end: `quadlink generate` with a model folder trained here to memorise one mesh
+//! regenerates that mesh (Stage I anchors, Stage II links, Stage III faces), in the input's
+//! frame, with the report's QR and CD/HD.
+#![cfg(feature = "models")]
+
+use std::path::Path;
+use std::process::Command;
+
+use ql_mesh::generators::{BoxParams, box_mesh};
+use ql_models::data::{AnchorExample, LinkExample, TokenBatch};
+use ql_models::hourglass::HourglassConfig;
+use ql_models::{AnchorModelConfig, AnchorTrainer, Backend, LinkModelConfig, LinkTrainer, LrSchedule, PointEncoderConfig, TrainConfig, TripletSchedule};
+use ql_token::Vocab;
+use serde_json::Value;
+
+/// Points per cloud: `quadlink generate` samples as many as the model's encoder is configured for.
+const POINTS: usize = 256;
+
+fn train_model_folder(dir: &Path, mesh: &ql_mesh::PolyMesh) {
+    let vocab = Vocab::default();
+    let device = Backend::Flex.device().unwrap().autodiff();
+    let encoder = || PointEncoderConfig::new(32, 8, 2, 64, 1, POINTS);
+    let decoder = HourglassConfig::new(vocab.size() as usize, 64, 4, 128, [1, 1, 1], 32, 128);
+    let anchor_config = AnchorModelConfig::new(encoder(), decoder);
+    let lr = || LrSchedule::new().with_lr(2e-3).with_warmup(10).with_cycle(100_000);
+    let example = AnchorExample::from_mesh("box", mesh, vocab, POINTS, 3, 128).unwrap();
+    let mut anchors = AnchorTrainer::new(anchor_config, vocab, TrainConfig::new(1500).with_lr(lr()).with_seed(1), &device);
+    let batch = TokenBatch::new(&[&example], vocab);
+    let mut loss = f64::INFINITY;
+    while anchors.step < anchors.config.steps && loss > 0.01 {
+        loss = anchors.step(&batch).loss;
+    }
+    assert!(loss <= 0.01, "Stage I did not memorise the box: loss {loss} after {} steps", anchors.step);
+    anchors.save(&dir.join("anchors"), vocab).unwrap();
+
+    let schedule = TripletSchedule::new().with_margin_warmup(10);
+    let link_config = LinkModelConfig::new(encoder(), 32, 2, 64, 1, 16);
+    let links_example = LinkExample::from_mesh("box", mesh, POINTS, 3, schedule.candidates).unwrap();
+    let mut links = LinkTrainer::new(link_config, TrainConfig::new(400).with_lr(lr()).with_seed(2), &device);
+    links.train(std::slice::from_ref(&links_example), &schedule, None, &mut |_| {}).unwrap();
+    links.save(&dir.join("links")).unwrap();
+}
+
+#[test]
+fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    // A 2×1×1 box of two quads per long side: 12 vertices, 10 quads.
+    let unit = box_mesh(&BoxParams { size: [2.0, 1.0, 1.0], segments: [2, 1, 1] }).unwrap();
+    train_model_folder(&dir.path().join("model"), &ql_mesh::normalize(&unit).unwrap().0);
+
+    // The input lives elsewhere and at another scale; the output comes back in its frame.
+    let input = unit.map_positions(|p| p * 3.0 + ql_mesh::nalgebra::Vector3::new(10.0, -4.0, 2.0)).unwrap();
+    let input_path = dir.path().join("input.obj");
+    ql_mesh::write_mesh(&input_path, &input).unwrap();
+    let (out, report) = (dir.path().join("out.obj"), dir.path().join("report.json"));
+    let model = dir.path().join("model");
+    let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", input_path.to_str().unwrap(), "-o", out.to_str().unwrap(), "--model", model.to_str().unwrap()])
+        .args(["--temperature", "0", "--json", report.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!((r["vertices"].as_u64(), r["centroids"].as_u64(), r["finished"].as_bool()), (Some(12), Some(10), Some(true)), "{r}");
+    assert_eq!((r["faces"].as_u64(), r["quads"].as_u64(), r["quad_ratio"].as_f64()), (Some(10), Some(10), Some(1.0)), "{r}");
+    // Quantisation to 1024 levels is all that separates the two (CD and HD are in the
+    // normalised frame, from 100,000 samples per side, so HD carries the samples' spacing).
+    assert!(r["cd"].as_f64().unwrap() < 0.01 && r["hd"].as_f64().unwrap() < 0.05, "{r}");
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(stdout.contains("QR 1.0000"), "{stdout}");
+    let mesh = ql_mesh::read_mesh(&out).unwrap();
+    let (lo, hi) = mesh.bounding_box().unwrap();
+    let (ilo, ihi) = input.bounding_box().unwrap();
+    assert!((lo - ilo).norm() < 0.05 && (hi - ihi).norm() < 0.05, "output {lo:?}–{hi:?} against input {ilo:?}–{ihi:?}");
+
+    // A point cloud without normals works too (normals estimated), and never over its input.
+    let cloud = dir.path().join("cloud.xyz");
+    let s = ql_mesh::sample_surface(&input, &ql_mesh::SampleConfig { n_points: 2000, seed: 4 }).unwrap();
+    std::fs::write(&cloud, s.points.iter().map(|p| format!("{} {} {}\n", p.x, p.y, p.z)).collect::<String>()).unwrap();
+    let from_cloud = dir.path().join("from-cloud.obj");
+    let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", cloud.to_str().unwrap(), "-o", from_cloud.to_str().unwrap(), "--model", model.to_str().unwrap(), "--temperature", "0"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(ql_mesh::read_mesh(&from_cloud).unwrap().n_faces() > 0);
+    let refused = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", cloud.to_str().unwrap(), "-o", cloud.to_str().unwrap(), "--model", model.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    let missing = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", cloud.to_str().unwrap(), "-o", dir.path().join("x.obj").to_str().unwrap(), "--model", dir.path().join("nothing").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("no model at"), "{}", String::from_utf8_lossy(&missing.stderr));
+}

@@ -1,0 +1,242 @@
+//! `cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--limit N]
+//! [--seed S] [--temperature T] [--release] [--no-docs]`: the paper's Table 1 columns for a
+//! model on a dataset's test split (or, with `--split train`, on what it was trained on).
+//!
+//! For every row of the split of `DIR/manifest.tsv`, `quadlink generate` makes a mesh from the test
+//! mesh (sampled as the model's encoder expects; Goldberg rows with their `T` and the
+//! hexagon-first policy), then `quadlink eval --pairs` measures CD, HD, IoU, QR and EFR against
+//! the test mesh (both normalised by its box, 100,000 samples, IoU on 128³). The per-shape
+//! table, the means and the failures (no face assembled) go to `OUT/table1.csv`,
+//! `OUT/table1.md`, and unless `--no-docs` into the `results:table1-DATASET-SPLIT` section of
+//! `docs/RESULTS.md`.
+//!
+//! With `--ablation`, the paper's Table 2 instead: Stage III on each shape's own (ground-truth)
+//! anchors, retrieving in Euclidean space or in the model's learned link embedding, with the
+//! geometric check off, the centroid tolerance off, or both on (`quadlink reassemble`):
+//! recon_sec, recon_rate, face accuracy, CD, HD, into `results:table2-DATASET-SPLIT`.
+//!
+//! The `quadlink` with `generate` is the one `cargo test --workspace --no-run` builds (no second
+//! build of burn), or with `--release` a release build.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, Result, bail, ensure};
+use serde_json::Value;
+
+use crate::bench::{machine, root, target_dir, update_doc_section};
+
+const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--limit N] [--seed S] [--temperature T] [--ablation] [--release] [--no-docs]";
+
+pub fn run(args: &[&str]) -> Result<()> {
+    let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, "0".to_string(), false, true);
+    let mut split = "test".to_string();
+    let mut ablation = false;
+    let mut it = args.iter();
+    while let Some(&flag) = it.next() {
+        let mut value = || it.next().copied().with_context(|| format!("{flag} needs a value\n{USAGE}"));
+        match flag {
+            "--model" => model = Some(PathBuf::from(value()?)),
+            "--data" => data = Some(PathBuf::from(value()?)),
+            "--out" => out = Some(PathBuf::from(value()?)),
+            "--limit" => limit = Some(value()?.parse::<usize>().context("--limit")?),
+            "--seed" => seed = value()?.parse().context("--seed")?,
+            "--temperature" => temperature = value()?.to_string(),
+            "--release" => release = true,
+            "--split" => split = value()?.to_string(),
+            "--ablation" => ablation = true,
+            "--no-docs" => docs = false,
+            _ => bail!("unknown option `{flag}`\n{USAGE}"),
+        }
+    }
+    let (model, data) = (model.context(USAGE)?, data.context(USAGE)?);
+    let name = data.file_name().map_or("dataset".into(), |n| n.to_string_lossy().into_owned());
+    ensure!(split == "test" || split == "train", "--split is test or train, not `{split}`");
+    let out = out.unwrap_or_else(|| root().join("runs/eval").join(format!("{name}-{split}")));
+    let rows = split_rows(&data, &split)?;
+    let rows: Vec<_> = rows.into_iter().take(limit.unwrap_or(usize::MAX)).collect();
+    ensure!(!rows.is_empty(), "{}: no `{split}` rows", data.display());
+
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let build: &[&str] = if release { &["build", "--release", "-p", "ql-cli", "--bin", "quadlink"] } else { &["test", "--workspace", "--no-run"] };
+    ensure!(Command::new(&cargo).args(build).current_dir(root()).status()?.success(), "building quadlink failed");
+    let bin = target_dir().join(if release { "release" } else { "debug" }).join("quadlink");
+
+    if ablation {
+        return table2(&bin, &model, &data, &name, &split, &rows, &out, docs, &format!("cargo xtask eval {}", args.join(" ")));
+    }
+    let pred_dir = out.join("pred");
+    std::fs::create_dir_all(&pred_dir).with_context(|| format!("creating {}", pred_dir.display()))?;
+    let mut pairs = String::from("method,pred,gt\n");
+    let mut reports = Vec::new();
+    for (i, row) in rows.iter().enumerate() {
+        let pred = pred_dir.join(format!("{}.obj", row.id));
+        let report = pred_dir.join(format!("{}.json", row.id));
+        for stale in [&pred, &report] {
+            if stale.exists() {
+                std::fs::remove_file(stale)?;
+            }
+        }
+        let mut cmd = Command::new(&bin);
+        cmd.arg("generate").arg(&row.file).arg("-o").arg(&pred).arg("--model").arg(&model);
+        cmd.args(["--seed", &seed.to_string(), "--temperature", &temperature]).arg("--json").arg(&report);
+        if let Some(t) = row.topology {
+            cmd.args(["--topology", &t.to_string(), "--arities", "6,5"]);
+        }
+        eprintln!("[{}/{}] {}", i + 1, rows.len(), row.id);
+        let run = cmd.output()?;
+        ensure!(run.status.success(), "quadlink generate on {} failed: {}", row.id, String::from_utf8_lossy(&run.stderr));
+        let r: Value = serde_json::from_str(&std::fs::read_to_string(&report)?)?;
+        if r["faces"].as_u64().unwrap_or(0) > 0 {
+            writeln!(pairs, "quadlink,pred/{}.obj,{}", row.id, row.file.display())?;
+        }
+        reports.push(r);
+    }
+    let pairs_path = out.join("pairs.csv");
+    std::fs::write(&pairs_path, &pairs)?;
+    let metrics = out.join("metrics");
+    let mut by_id: std::collections::HashMap<String, Vec<String>> = std::collections::HashMap::new();
+    if pairs.lines().count() > 1 {
+        let run = Command::new(&bin).arg("eval").arg("--pairs").arg(&pairs_path).arg("--out").arg(&metrics).output()?;
+        let summary = std::fs::read_to_string(metrics.join("summary.csv"))
+            .with_context(|| format!("quadlink eval --pairs wrote no summary: {}", String::from_utf8_lossy(&run.stderr)))?;
+        for line in summary.lines().skip(1) {
+            let f: Vec<String> = line.split(',').map(str::to_string).collect();
+            let id = Path::new(&f[1]).file_stem().map_or(String::new(), |s| s.to_string_lossy().into_owned());
+            by_id.insert(id, f);
+        }
+    }
+
+    // Per shape: CD, HD, IoU, QR, EFR (summary columns 3..8), then the generation report.
+    let mut csv = String::from("id,cd,hd,iou,qr,efr,faces,quads,triangles,anchors_vertices,anchors_centroids,tokens,finished,recon_rate\n");
+    let mut md = String::from("| shape | CD ↓ | HD ↓ | IoU ↑ | QR ↑ | EFR ↓ | faces (quads / triangles) | anchors (vertices + centroids) |\n|---|---|---|---|---|---|---|---|\n");
+    let mut sums = [0.0f64; 5];
+    let mut counted = 0usize;
+    for (row, r) in rows.iter().zip(&reports) {
+        let cells = by_id.get(&row.id).map(|f| (3..8).map(|k| f.get(k).cloned().unwrap_or_default()).collect::<Vec<_>>()).unwrap_or_else(|| vec![String::new(); 5]);
+        let values: Vec<Option<f64>> = cells.iter().map(|c| c.parse().ok()).collect();
+        if values.iter().take(4).all(Option::is_some) {
+            counted += 1;
+            for (s, v) in sums.iter_mut().zip(&values) {
+                *s += v.unwrap_or(0.0);
+            }
+        }
+        let u = |k: &str| r[k].to_string();
+        writeln!(csv, "{},{},{},{},{},{},{},{},{},{}", row.id, cells.join(","), u("faces"), u("quads"), u("triangles"), u("vertices"), u("centroids"), u("tokens"), u("finished"), u("recon_rate"))?;
+        let f = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.4}"));
+        writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {} ({} / {}) | {} + {} |",
+            row.id, f(values[0]), f(values[1]), f(values[2]), f(values[3]), f(values[4]), u("faces"), u("quads"), u("triangles"), u("vertices"), u("centroids")
+        )?;
+    }
+    let mean = |k: usize| if counted > 0 { format!("{:.4}", sums[k] / counted as f64) } else { "–".into() };
+    let failed = rows.len() - counted;
+    let quad_dominant = by_id.values().filter(|f| f.get(6).and_then(|v| v.parse::<f64>().ok()).is_some_and(|qr| qr >= 0.7)).count();
+    writeln!(md, "| **mean over the {counted} shapes with faces** | **{}** | **{}** | **{}** | **{}** | **{}** | | |", mean(0), mean(1), mean(2), mean(3), mean(4))?;
+    std::fs::write(out.join("table1.csv"), &csv)?;
+    let command = format!("cargo xtask eval {}", args.join(" "));
+    let body = format!(
+        "Model `{}`, {split} split of `{}` ({} shapes{}). {failed} of {} outputs had no face (no CD, HD, IoU for them; they count as failures, not as zeros); \
+         {quad_dominant} of {} reach QR ≥ 0.7. Metrics in each test mesh's [-1, 1]^3 frame, 100,000 samples, IoU on 128³ (`quadlink eval`). \
+         Sampling: seed {seed}, temperature {temperature}. Machine: {}. Command: `{command}`.\n\n{md}\n",
+        model.display(),
+        data.display(),
+        rows.len(),
+        if limit.is_some() { ", limited" } else { "" },
+        rows.len(),
+        rows.len(),
+        machine(),
+    );
+    std::fs::write(out.join("table1.md"), &body)?;
+    println!("{body}");
+    if docs {
+        update_doc_section("docs/RESULTS.md", "results", &format!("table1-{name}-{split}"), &body)?;
+    }
+    Ok(())
+}
+
+/// Table 2: retrieval space × checks on ground-truth anchors.
+#[allow(clippy::too_many_arguments)]
+fn table2(bin: &Path, model: &Path, data: &Path, name: &str, split: &str, rows: &[Row], out: &Path, docs: bool, command: &str) -> Result<()> {
+    let dir = out.join("ablation");
+    std::fs::create_dir_all(&dir)?;
+    let variants: [(&str, &[&str]); 3] = [("w/o geometry", &["--no-geometry"]), ("w/o centroid", &["--no-centroid"]), ("both checks", &[])];
+    let mut md = String::from("| retrieval | variant | recon_sec (mean) | recon_rate | face accuracy | CD | HD |\n|---|---|---|---|---|---|---|\n");
+    for retrieval in ["euclidean", "model"] {
+        for (k, (variant, flags)) in variants.iter().enumerate() {
+            let mut sums = [0.0f64; 5];
+            for row in rows {
+                let (mesh, report, eval) = (dir.join(format!("{}-{retrieval}-{k}.obj", row.id)), dir.join(format!("{}-{retrieval}-{k}.json", row.id)), dir.join(format!("{}-{retrieval}-{k}-eval.json", row.id)));
+                for f in [&mesh, &report, &eval] {
+                    if f.exists() {
+                        std::fs::remove_file(f)?;
+                    }
+                }
+                let mut cmd = Command::new(bin);
+                cmd.arg("reassemble").arg(&row.file).arg("-o").arg(&mesh).args(["--retrieval", retrieval]).arg("--json").arg(&report).args(*flags);
+                if retrieval == "model" {
+                    cmd.arg("--model").arg(model);
+                }
+                if row.topology.is_some() {
+                    cmd.args(["--arities", "6,5"]);
+                }
+                let run = cmd.output()?;
+                ensure!(run.status.success(), "quadlink reassemble {} failed: {}", row.id, String::from_utf8_lossy(&run.stderr));
+                let r: Value = serde_json::from_str(&std::fs::read_to_string(&report)?)?;
+                let run = Command::new(bin).arg("eval").arg(&mesh).arg("--gt").arg(&row.file).args(["--iou-res", "32", "--json"]).arg(&eval).output()?;
+                ensure!(run.status.success(), "quadlink eval {} failed: {}", row.id, String::from_utf8_lossy(&run.stderr));
+                let e: Value = serde_json::from_str(&std::fs::read_to_string(&eval)?)?;
+                for (i, v) in [&r["seconds"], &r["recon_rate"], &r["face_accuracy"], &e["cd"], &e["hd"]].into_iter().enumerate() {
+                    sums[i] += v.as_f64().unwrap_or(f64::NAN);
+                }
+            }
+            let n = rows.len() as f64;
+            writeln!(md, "| {retrieval} | {variant} | {:.4} | {:.4} | {:.4} | {:.5} | {:.5} |", sums[0] / n, sums[1] / n, sums[2] / n, sums[3] / n, sums[4] / n)?;
+        }
+    }
+    let body = format!(
+        "Means over the {} shapes of the {split} split of `{}`. Anchors are each shape's own vertices and face centroids in its [-1, 1]^3 frame; \
+         \"model\" retrieves in the learned Stage II embedding of `{}` (its link encoder sees a seeded surface sample of the shape, as many points as it was trained with), \
+         \"euclidean\" by position. CD / HD against the shape with 100k samples. Machine: {}. Command: `{command}`.\n\n{md}\n",
+        rows.len(),
+        data.display(),
+        model.display(),
+        machine()
+    );
+    std::fs::write(out.join("table2.md"), &body)?;
+    println!("{body}");
+    if docs {
+        update_doc_section("docs/RESULTS.md", "results", &format!("table2-{name}-{split}"), &body)?;
+    }
+    Ok(())
+}
+
+struct Row {
+    id: String,
+    file: PathBuf,
+    topology: Option<u32>,
+}
+
+fn split_rows(data: &Path, wanted: &str) -> Result<Vec<Row>> {
+    let path = data.join("manifest.tsv");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().context("empty manifest")?.split('\t').collect();
+    let col = |n: &str| header.iter().position(|c| *c == n).with_context(|| format!("{}: no `{n}` column", path.display()));
+    let (id, split, file, params) = (col("id")?, col("split")?, col("file")?, col("params")?);
+    let mut rows = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split('\t').collect();
+        ensure!(f.len() == header.len(), "{}:{}: {} fields, the header has {}", path.display(), i + 2, f.len(), header.len());
+        if f[split] == wanted {
+            let topology = f[params].split_whitespace().find_map(|p| p.strip_prefix("T=")).and_then(|t| t.parse().ok());
+            let file = data.join(f[file]);
+            // Absolute: `quadlink eval --pairs` reads paths relative to the pairs file.
+            let file = std::fs::canonicalize(&file).with_context(|| format!("{}:{}: {}", path.display(), i + 2, file.display()))?;
+            rows.push(Row { id: f[id].to_string(), file, topology });
+        }
+    }
+    Ok(rows)
+}
