@@ -110,7 +110,7 @@ pub fn run(args: &[&str]) -> Result<()> {
 
     // Per shape: CD, HD, IoU, QR, EFR (summary columns 3..8), then the generation report.
     let mut csv = String::from("id,cd,hd,iou,qr,efr,faces,quads,triangles,anchors_vertices,anchors_centroids,tokens,finished,recon_rate\n");
-    let mut md = String::from("| shape | CD ↓ | HD ↓ | IoU ↑ | QR ↑ | EFR ↓ | faces (quads / triangles) | anchors (vertices + centroids) |\n|---|---|---|---|---|---|---|---|\n");
+    let mut md = String::from("| shape | CD ↓ | HD ↓ | IoU ↑ | QR ↑ | EFR ↑ | faces (quads / triangles) | anchors (vertices + centroids) |\n|---|---|---|---|---|---|---|---|\n");
     let mut sums = [0.0f64; 5];
     let mut counted = 0usize;
     for (row, r) in rows.iter().zip(&reports) {
@@ -139,7 +139,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let command = format!("cargo xtask eval {}", args.join(" "));
     let body = format!(
         "Model `{}`, {split} split of `{}` ({} shapes{}). {failed} of {} outputs had no face (no CD, HD, IoU for them; they count as failures, not as zeros); \
-         {quad_dominant} of {} reach QR ≥ 0.7. Metrics in each test mesh's [-1, 1]^3 frame, 100,000 samples, IoU on 128³ (`quadlink eval`). \
+         {quad_dominant} of {} reach QR ≥ 0.7. Metrics in each reference mesh's [-1, 1]^3 frame, 100,000 samples, IoU on 128³ (`quadlink eval`). \
          Sampling: seed {seed}, temperature {temperature}. Machine: {}. Command: `{command}`.\n\n{md}\n",
         model.display(),
         data.display(),

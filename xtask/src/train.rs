@@ -2,7 +2,8 @@
 //! runs the `train` example of `benches/` (see its docs for the run folder and the options,
 //! which are passed on), then plots `RUN/loss.csv` into `RUN/loss.png`.
 //! `cargo xtask train export --anchors RUN_A --links RUN_L --out MODEL [--full]` writes the
-//! model folder `quadlink generate --model` reads (half-precision weights unless `--full`).
+//! model folder `quadlink generate --model` reads (half-precision weights unless `--full`);
+//! `cargo xtask train plot RUN` redraws a run's `loss.png` from its `loss.csv`.
 //!
 //! By default the example is the copy `cargo test --workspace --no-run` builds (dependencies
 //! at opt-level 2, the test build's features), so training costs no second build of burn;
@@ -17,6 +18,13 @@ use crate::bench::{root, target_dir};
 use crate::plot::log_plot;
 
 pub fn run(args: &[&str]) -> Result<()> {
+    if let ["plot", run] = args {
+        // The loss plot alone, e.g. for a run that was stopped before its end.
+        let run = Path::new(run);
+        plot_loss(&run.join("loss.csv"), &run.join("loss.png"))?;
+        println!("wrote {}", run.join("loss.png").display());
+        return Ok(());
+    }
     let release = args.contains(&"--release");
     let pass: Vec<&str> = args.iter().copied().filter(|a| *a != "--release").collect();
     let exporting = pass.first() == Some(&"export");

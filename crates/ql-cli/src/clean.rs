@@ -16,10 +16,14 @@ pub fn run(input: &Path, out: &Path, weld_tolerance: f64, normalize: bool, as_js
     output::refuse_overwrite(out, &[input])?;
     // OBJ faces and AC3D polygons that cannot be faces are dropped here (and counted), not
     // refused.
-    let (mesh, dropped) = read_mesh_lenient(input)?;
+    let read = read_mesh_lenient(input)?;
+    let (mesh, dropped) = (read.mesh, read.dropped_faces);
     let dropped_surfaces = dropped.len();
     if let Some((line, why)) = dropped.first() {
         eprintln!("{}: dropped {dropped_surfaces} faces that cannot be faces; the first, line {line}: {why}", input.display());
+    }
+    if let Some((line, what)) = &read.truncated {
+        eprintln!("{}: line {line}: {what}; kept the objects before the end", input.display());
     }
     let (cleaned, r) = clean(&mesh, &CleanConfig { weld_tolerance });
     let bbox_diagonal = mesh.bounding_box().map_or(0.0, |(lo, hi)| (hi - lo).norm());
@@ -35,6 +39,7 @@ pub fn run(input: &Path, out: &Path, weld_tolerance: f64, normalize: bool, as_js
             "vertices": cleaned.n_vertices(),
             "faces": cleaned.n_faces(),
             "dropped_faces": dropped_surfaces,
+            "truncated": read.truncated.as_ref().map(|(line, what)| format!("line {line}: {what}")),
             "welded_vertices": r.welded_vertices,
             "collapsed_corners": r.collapsed_corners,
             "degenerate_faces": r.degenerate_faces,

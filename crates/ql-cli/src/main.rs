@@ -31,8 +31,9 @@ enum Command {
     /// Stage II links, Stage III faces; prints QR, and CD/HD when the input is a mesh.
     #[cfg(feature = "models")]
     Generate(pipeline::Args),
-    /// Generate from a bundled example shape with the model that ships with the repository, and
-    /// write the input and the result as OBJ and as PNG renders to look at.
+    /// Generate from a bundled example shape (one the shipped model was trained on) with the
+    /// model that ships with the repository, and write the input and the result as OBJ and as
+    /// PNG renders to look at.
     #[cfg(feature = "models")]
     Demo(pipeline::DemoArgs),
     /// Print counts, face arities, quad ratio, boundary and non-manifold edges, components and

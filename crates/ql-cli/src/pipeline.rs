@@ -185,7 +185,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let s = mesh_stats(&unit_mesh);
     let report = json!({
         "input": name,
-        "model": dir.display().to_string(),
+        "model": std::fs::canonicalize(&dir).unwrap_or_else(|_| dir.clone()).display().to_string(),
         "seed": a.seed,
         "temperature": a.temperature,
         "tokens": p.generated.tokens.len(),
@@ -210,8 +210,10 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     Ok(Output { mesh: frame.invert_mesh(&unit_mesh)?, report })
 }
 
-/// The demo's shape: a held-out mesh of the procedural test split (`cargo xtask data
-/// primitives`, CC0), bundled in the binary.
+/// The demo's shape, bundled in the binary: a cylinder with quad sides and triangle-fan caps,
+/// one of the 10 shapes the shipped model was trained on (`docs/MODEL.md`; CC0). The shipped
+/// model is too small and too briefly trained to generalise, so a held-out shape would show
+/// the model's limits rather than the pipeline (`docs/RESULTS.md` measures both).
 const DEMO_SHAPE: &str = include_str!("../assets/demo.obj");
 
 /// Arguments of `quadlink demo`.
@@ -227,6 +229,7 @@ pub struct DemoArgs {
 
 pub fn demo(a: &DemoArgs) -> Result<()> {
     let input = ql_mesh::io::read_obj(DEMO_SHAPE.as_bytes(), Path::new("demo.obj"))?.mesh;
+    eprintln!("the demo shape is one of the shipped model's training shapes (see docs/MODEL.md)");
     let out = generate(&input, "the bundled demo shape", &a.options)?;
     std::fs::create_dir_all(&a.output).with_context(|| format!("creating {}", a.output.display()))?;
     let config = ql_mesh::RenderConfig::default();

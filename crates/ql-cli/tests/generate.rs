@@ -95,3 +95,24 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
         .unwrap();
     assert!(String::from_utf8_lossy(&missing.stderr).contains("no model at"), "{}", String::from_utf8_lossy(&missing.stderr));
 }
+
+#[test]
+fn demo_writes_meshes_and_pictures_with_the_shipped_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let run = Command::new(env!("CARGO_BIN_EXE_quadlink")).args(["demo", "-o", out.to_str().unwrap()]).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    for name in ["input.obj", "input.png", "output.obj", "output.png", "report.json"] {
+        assert!(out.join(name).is_file(), "{name} missing");
+    }
+    for png in ["input.png", "output.png"] {
+        assert_eq!(&std::fs::read(out.join(png)).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
+    }
+    // The shipped model regenerates the demo shape, one of its training shapes (docs/MODEL.md):
+    // 18 side quads and 12 cap triangles.
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!((r["quads"].as_u64(), r["triangles"].as_u64()), (Some(18), Some(12)), "{r}");
+    assert!(r["cd"].as_f64().unwrap() < 0.02, "{r}");
+    let mesh = ql_mesh::read_mesh(&out.join("output.obj")).unwrap();
+    assert_eq!(mesh.n_faces(), 30);
+}

@@ -33,6 +33,9 @@ pub struct Ac3dReport {
     pub line_surfaces: usize,
     /// Polygon surfaces that cannot be faces, with their `SURF` line and the reason.
     pub dropped: Vec<(usize, String)>,
+    /// A hierarchy the file does not finish: the `kids` line of the innermost `OBJECT` whose
+    /// kids the file ends before, and what is missing. Everything before is read.
+    pub truncated: Option<(usize, String)>,
 }
 
 /// An AC3D file's mesh and its [`Ac3dReport`].
@@ -187,7 +190,15 @@ impl Reader<'_> {
                             self.faces.push(face.iter().map(|&v| base + v).collect());
                         }
                     }
-                    for _ in 0..n {
+                    for k in 0..n {
+                        if self.lines.at_end() {
+                            // Exporters (and hand edits) leave `kids` counts the file does not
+                            // hold; the objects that are there are kept, and the report says so.
+                            if self.report.truncated.is_none() {
+                                self.report.truncated = Some((no, format!("this OBJECT declares {n} kids and the file ends after {k}")));
+                            }
+                            return Ok(());
+                        }
                         let (kno, kid) = self.next_line("a kid OBJECT", no)?;
                         if kid.first().map(String::as_str) != Some("OBJECT") {
                             return Err(self.err(kno, format!("expected a kid `OBJECT`, found `{}`", kid.first().map_or("", String::as_str))));
@@ -345,6 +356,11 @@ impl<'a> Lines<'a> {
         Some(())
     }
 
+    /// Whether only blank lines are left.
+    fn at_end(&self) -> bool {
+        self.bytes[self.pos.min(self.bytes.len())..].iter().all(u8::is_ascii_whitespace)
+    }
+
     /// An upper bound on the lines left.
     fn remaining(&self) -> usize {
         self.total.saturating_sub(self.line)
@@ -448,6 +464,23 @@ kids 0
         let back = read_ac3d(&buf, Path::new("back.ac")).expect("our own output");
         assert_eq!(back.mesh, m);
         assert_eq!(back.report, Ac3dReport { objects: 2, ..Default::default() });
+    }
+
+    #[test]
+    fn a_hierarchy_the_file_does_not_finish_keeps_its_objects_and_says_so() {
+        // `world` declares 3 kids; the file holds one, which is read.
+        let text = "AC3Db\nOBJECT world\nkids 3\nOBJECT poly\nnumvert 3\n0 0 0\n1 0 0\n0 1 0\nnumsurf 1\nSURF 0x0\nrefs 3\n0 0 0\n1 0 0\n2 0 0\nkids 0\n\n";
+        let m = read_ac3d(text.as_bytes(), Path::new("t.ac")).expect("read up to the end");
+        assert_eq!(m.mesh.n_faces(), 1);
+        let (line, what) = m.report.truncated.clone().expect("reported");
+        assert_eq!(line, 3);
+        assert!(what.contains("3 kids") && what.contains("after 1"), "{what}");
+        // The strict path refuses it, naming the line.
+        let e = crate::io::parse_mesh(text.as_bytes(), crate::io::MeshFormat::Ac3d, Path::new("t.ac")).unwrap_err().to_string();
+        assert!(e.contains("line 3") && e.contains("3 kids"), "{e}");
+        // A kid that is there but is not an OBJECT is still an error.
+        let bad = "AC3Db\nOBJECT world\nkids 2\nnumvert 3\n";
+        assert!(read_ac3d(bad.as_bytes(), Path::new("t.ac")).is_err());
     }
 
     #[test]

@@ -75,6 +75,9 @@ pub fn parse_mesh(bytes: &[u8], format: MeshFormat, path: &Path) -> Result<PolyM
         MeshFormat::Xyz => read_xyz(bytes, path),
         MeshFormat::Ac3d => {
             let ac = read_ac3d(bytes, path)?;
+            if let Some((line, what)) = &ac.report.truncated {
+                return Err(MeshError::parse(path, Location::Line(*line), format!("{what}; `read_ac3d` (and `quadlink clean`) keep what is there, with a report")));
+            }
             match ac.report.dropped.first() {
                 None => Ok(ac.mesh),
                 Some((line, why)) => Err(MeshError::parse(
@@ -115,24 +118,37 @@ pub fn read_mesh(path: &Path) -> Result<PolyMesh, MeshError> {
     parse_mesh(&bytes, format, path)
 }
 
+/// What [`read_mesh_lenient`] read, and what it had to leave out.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LenientMesh {
+    /// The mesh.
+    pub mesh: PolyMesh,
+    /// Faces that could not be faces (fewer than 3 corners, a vertex named twice), with their
+    /// line and the reason.
+    pub dropped_faces: Vec<(usize, String)>,
+    /// An AC3D hierarchy the file does not finish (see [`Ac3dReport::truncated`]).
+    pub truncated: Option<(usize, String)>,
+}
+
 /// [`read_mesh`] for cleaning: OBJ faces and AC3D polygons that cannot be faces (fewer than 3
 /// corners, a vertex named twice) are dropped and returned with their line and reason instead
-/// of failing the file (OBJ also inside a Sweet Home 3D catalog). PLY and OFF are read as
-/// strictly as by [`read_mesh`].
+/// of failing the file (OBJ also inside a Sweet Home 3D catalog), and an AC3D file that ends
+/// before the kids its objects declare is read up to its end, with a note. PLY and OFF are read
+/// as strictly as by [`read_mesh`].
 ///
 /// # Errors
 /// As [`read_mesh`], less those.
-pub fn read_mesh_lenient(path: &Path) -> Result<(PolyMesh, Vec<(usize, String)>), MeshError> {
+pub fn read_mesh_lenient(path: &Path) -> Result<LenientMesh, MeshError> {
     if let Some((archive, inner)) = sh3f::split_piece_path(path) {
         let obj = Sh3fCatalog::open(&archive)?.read_obj_at_with(&inner, true)?;
-        return Ok((obj.mesh, obj.dropped_faces));
+        return Ok(LenientMesh { mesh: obj.mesh, dropped_faces: obj.dropped_faces, truncated: None });
     }
     let format = MeshFormat::from_path(path)?;
     let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, e))?;
     match format {
-        MeshFormat::Obj => read_obj_lenient(&bytes, path).map(|o| (o.mesh, o.dropped_faces)),
-        MeshFormat::Ac3d => read_ac3d(&bytes, path).map(|a| (a.mesh, a.report.dropped)),
-        _ => parse_mesh(&bytes, format, path).map(|m| (m, Vec::new())),
+        MeshFormat::Obj => read_obj_lenient(&bytes, path).map(|o| LenientMesh { mesh: o.mesh, dropped_faces: o.dropped_faces, truncated: None }),
+        MeshFormat::Ac3d => read_ac3d(&bytes, path).map(|a| LenientMesh { mesh: a.mesh, dropped_faces: a.report.dropped, truncated: a.report.truncated }),
+        _ => parse_mesh(&bytes, format, path).map(|mesh| LenientMesh { mesh, dropped_faces: Vec::new(), truncated: None }),
     }
 }
 
