@@ -20,7 +20,9 @@ use crate::{LEVELS, MeshError, Normalization, PolyMesh, Rng, quantize_point};
 /// let a = box_mesh(&BoxParams { size: [2.0, 1.0, 1.0], segments: [2, 1, 1] })?;
 /// // Moved, scaled and with its faces listed backwards: the same shape.
 /// let moved = a.map_positions(|p| (p * 3.0) + ql_mesh::nalgebra::Vector3::new(5.0, 0.0, 0.0))?;
-/// let backwards = ql_mesh::PolyMesh::new(moved.positions().to_vec(), moved.faces().rev().map(<[u32]>::to_vec).collect())?;
+/// let mut faces: Vec<Vec<u32>> = moved.faces().map(<[u32]>::to_vec).collect();
+/// faces.reverse();
+/// let backwards = ql_mesh::PolyMesh::new(moved.positions().to_vec(), faces)?;
 /// assert_eq!(fingerprint(&a), fingerprint(&backwards));
 /// let b = box_mesh(&BoxParams { size: [2.0, 1.0, 1.0], segments: [1, 2, 1] })?;
 /// assert_ne!(fingerprint(&a), fingerprint(&b));
