@@ -5,8 +5,15 @@
 //! train export --anchors RUN_A --links RUN_L --out MODEL [--full]
 //! train anchors|links --data DIR --out RUN [--preset tiny|paper] [--backend flex|ndarray|wgpu]
 //!       [--epochs E | --steps N] [--batch B] [--lr X] [--warmup N] [--seed S]
-//!       [--checkpoint-every K] [--topology]
+//!       [--checkpoint-every K] [--topology] [--layout L] [--shared-vocab]
+//!       [--stop-below X] [--no-checkpoint]
 //! ```
+//!
+//! `--layout single|dual|dual-separate|single-separate` and `--shared-vocab` pick the anchor
+//! vocabulary (the paper's tokenisation ablation; default: axis-aware `single-separate`).
+//! `--stop-below X` ends Stage I training after the first epoch whose mean loss is at most
+//! `X` and reports that epoch as `epochs_to_target` (with `--no-checkpoint`, nothing but
+//! `run.json` and `loss.csv` is written: the ablation's runs).
 //!
 //! The learning rate warms up linearly over `--warmup` steps (default 100) to `--lr` (default
 //! 1e-3 for the tiny preset, as the overfitting tests use, 1e-4 for the paper's) and then
@@ -47,6 +54,9 @@ struct Args {
     topology: bool,
     lr: Option<f64>,
     warmup: usize,
+    vocab: Vocab,
+    stop_below: Option<f64>,
+    no_checkpoint: bool,
 }
 
 fn parse() -> Result<Args> {
@@ -71,6 +81,9 @@ fn parse() -> Result<Args> {
         topology: false,
         lr: None,
         warmup: 100,
+        vocab: Vocab::default(),
+        stop_below: None,
+        no_checkpoint: false,
     };
     let mut it = rest.iter();
     while let Some(flag) = it.next() {
@@ -94,6 +107,13 @@ fn parse() -> Result<Args> {
             "--topology" => a.topology = true,
             "--lr" => a.lr = Some(value()?.parse().context("--lr")?),
             "--warmup" => a.warmup = value()?.parse().context("--warmup")?,
+            "--layout" => {
+                let name = value()?;
+                a.vocab.layout = ql_token::Layout::from_name(name).with_context(|| format!("unknown layout `{name}`: single, dual, dual-separate or single-separate"))?;
+            }
+            "--shared-vocab" => a.vocab.axis_aware = false,
+            "--stop-below" => a.stop_below = Some(value()?.parse().context("--stop-below")?),
+            "--no-checkpoint" => a.no_checkpoint = true,
             other => bail!("unknown option `{other}`"),
         }
     }
@@ -186,7 +206,8 @@ fn main() -> Result<()> {
     }
     let args = parse()?;
     let (rows, manifest_hash) = read_manifest(&args.data)?;
-    let vocab = Vocab::default();
+    let vocab = args.vocab;
+    ensure!(args.stop_below.is_none() || args.kind == ModelKind::Anchors, "--stop-below is for Stage I");
     let device = args.backend.device()?;
     let checkpoint = args.out.join("checkpoint");
     let resuming = checkpoint.join("checkpoint.json").exists();
@@ -242,6 +263,8 @@ fn main() -> Result<()> {
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "stage": match args.kind { ModelKind::Anchors => "anchors", ModelKind::Links => "links" },
         "preset": if args.paper { "paper" } else { "tiny" },
+        "layout": vocab.layout.name(),
+        "axis_aware": vocab.axis_aware,
         "backend": args.backend.name(),
         "seed": args.seed,
         "data": args.data.display().to_string(),
@@ -256,7 +279,7 @@ fn main() -> Result<()> {
     let run_path = args.out.join("run.json");
     if resuming {
         let before: Value = serde_json::from_str(&std::fs::read_to_string(&run_path).with_context(|| format!("reading {}", run_path.display()))?)?;
-        for key in ["stage", "preset", "seed", "manifest_fnv1a64", "examples", "model", "train"] {
+        for key in ["stage", "preset", "layout", "axis_aware", "seed", "manifest_fnv1a64", "examples", "model", "train"] {
             ensure!(before[key] == run[key], "{} was made with another `{key}` ({} then, {} now); use a new --out to start afresh", run_path.display(), before[key], run[key]);
         }
     } else {
@@ -282,7 +305,39 @@ fn main() -> Result<()> {
             let _ = write_atomically(&loss_path, &loss_csv(&log));
         }
     };
+    let mut epochs_to_target = None;
     match args.kind {
+        ModelKind::Anchors if args.stop_below.is_some() => {
+            // The ablation's loop: `train`'s batching, stopping after the first epoch whose mean
+            // loss reaches the target.
+            ensure!(!resuming, "--stop-below runs start afresh; {} has a checkpoint", checkpoint.display());
+            let target = args.stop_below.unwrap_or_default();
+            let mut trainer = AnchorTrainer::new(anchor_config, vocab, train_config, &autodiff);
+            let per_epoch = anchors.len().div_ceil(args.batch);
+            let mut taken = 0usize;
+            'epochs: for epoch in 0..steps.div_ceil(per_epoch) {
+                let order = ql_models::train::epoch_order(anchors.len(), args.seed, epoch);
+                let (mut sum, mut n) = (0.0, 0usize);
+                for chunk in order.chunks(args.batch) {
+                    if taken >= steps {
+                        break 'epochs;
+                    }
+                    taken += 1;
+                    let chosen: Vec<&AnchorExample> = chunk.iter().map(|&i| &anchors[i]).collect();
+                    let r = trainer.step(&ql_models::data::TokenBatch::new(&chosen, vocab));
+                    sum += r.loss;
+                    n += 1;
+                    observe(&r);
+                }
+                if n > 0 && sum / n as f64 <= target {
+                    epochs_to_target = Some(epoch + 1);
+                    break;
+                }
+            }
+            if !args.no_checkpoint {
+                trainer.save(&checkpoint, vocab)?;
+            }
+        }
         ModelKind::Anchors => {
             let mut trainer = if resuming { AnchorTrainer::resume(&checkpoint, &autodiff)?.0 } else { AnchorTrainer::new(anchor_config, vocab, train_config, &autodiff) };
             trainer.train(&anchors, vocab, Some(&checkpoint), &mut observe)?;
@@ -295,6 +350,22 @@ fn main() -> Result<()> {
     progress.finish();
     write_atomically(&loss_path, &loss_csv(&log))?;
     let last = log.iter().rev().take(20).map(|r| r.loss).sum::<f64>() / log.len().clamp(1, 20) as f64;
-    println!("{}", json!({ "run": args.out.display().to_string(), "steps": log.len(), "final_loss_mean20": last }));
+    let epoch_len = match args.kind {
+        ModelKind::Anchors => n_examples.div_ceil(args.batch),
+        ModelKind::Links => n_examples,
+    };
+    println!(
+        "{}",
+        json!({
+            "run": args.out.display().to_string(),
+            "layout": vocab.layout.name(),
+            "axis_aware": vocab.axis_aware,
+            "steps": log.len(),
+            "epochs": log.len().div_ceil(epoch_len),
+            "seconds": log.iter().map(|r| r.seconds).sum::<f64>(),
+            "final_loss_mean20": last,
+            "epochs_to_target": epochs_to_target,
+        })
+    );
     Ok(())
 }

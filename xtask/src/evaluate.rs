@@ -15,6 +15,12 @@
 //! geometric check off, the centroid tolerance off, or both on (`quadlink reassemble`):
 //! recon_sec, recon_rate, face accuracy, CD, HD, into `results:table2-DATASET-SPLIT`.
 //!
+//! With `--tokenisation [--target 0.1] [--max-epochs 200]` (no `--model`), the paper's
+//! tokenisation ablation at tiny scale: Stage I trained from the same seed on the dataset's
+//! training split once per sequence layout × vocabulary (the `train` example with
+//! `--stop-below`), reporting the first epoch whose mean loss reaches the target, into
+//! `results:tokenisation-DATASET`.
+//!
 //! The `quadlink` with `generate` is the one `cargo test --workspace --no-run` builds (no second
 //! build of burn), or with `--release` a release build.
 
@@ -27,17 +33,19 @@ use serde_json::Value;
 
 use crate::bench::{machine, root, target_dir, update_doc_section};
 
-const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--limit N] [--seed S] [--temperature T] [--ablation] [--release] [--no-docs]";
+const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--limit N] [--seed S] [--temperature T] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
     let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, "0".to_string(), false, true);
     let mut split = "test".to_string();
     let mut ablation = false;
+    let (mut tokenisation, mut target, mut max_epochs) = (false, 0.1f64, 200usize);
     let mut it = args.iter();
     while let Some(&flag) = it.next() {
         let mut value = || it.next().copied().with_context(|| format!("{flag} needs a value\n{USAGE}"));
         match flag {
-            "--model" => model = Some(PathBuf::from(value()?)),
+            // `--run` as the issue names it: the model folder a run was exported to.
+            "--model" | "--run" => model = Some(PathBuf::from(value()?)),
             "--data" => data = Some(PathBuf::from(value()?)),
             "--out" => out = Some(PathBuf::from(value()?)),
             "--limit" => limit = Some(value()?.parse::<usize>().context("--limit")?),
@@ -46,9 +54,16 @@ pub fn run(args: &[&str]) -> Result<()> {
             "--release" => release = true,
             "--split" => split = value()?.to_string(),
             "--ablation" => ablation = true,
+            "--tokenisation" => tokenisation = true,
+            "--target" => target = value()?.parse().context("--target")?,
+            "--max-epochs" => max_epochs = value()?.parse().context("--max-epochs")?,
             "--no-docs" => docs = false,
             _ => bail!("unknown option `{flag}`\n{USAGE}"),
         }
+    }
+    if tokenisation {
+        let data = data.context(USAGE)?;
+        return tokenisation_ablation(&data, target, max_epochs, docs, &format!("cargo xtask eval {}", args.join(" ")));
     }
     let (model, data) = (model.context(USAGE)?, data.context(USAGE)?);
     let name = data.file_name().map_or("dataset".into(), |n| n.to_string_lossy().into_owned());
@@ -209,6 +224,60 @@ fn table2(bin: &Path, model: &Path, data: &Path, name: &str, split: &str, rows: 
     println!("{body}");
     if docs {
         update_doc_section("docs/RESULTS.md", "results", &format!("table2-{name}-{split}"), &body)?;
+    }
+    Ok(())
+}
+
+/// The tokenisation ablation: one Stage I run per layout × vocabulary, to a loss target.
+fn tokenisation_ablation(data: &Path, target: f64, max_epochs: usize, docs: bool, command: &str) -> Result<()> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    ensure!(Command::new(&cargo).args(["test", "--workspace", "--no-run"]).current_dir(root()).status()?.success(), "building the train example failed");
+    let bin = target_dir().join("debug/examples/train");
+    let name = data.file_name().map_or("dataset".into(), |n| n.to_string_lossy().into_owned());
+    let mut md = String::from(
+        "| layout | vocabulary | coordinate + separator ids | tokens per shape (mean) | epochs to loss ≤ target | steps | seconds |\n|---|---|---|---|---|---|---|\n",
+    );
+    // The paper's table order: single, dual, dual-separate, single-separate; shared, then per-axis.
+    for layout in ["single", "dual", "dual-separate", "single-separate"] {
+        for axis_aware in [false, true] {
+            let run = root().join("runs/tokenisation").join(&name).join(format!("{layout}-{}", if axis_aware { "per-axis" } else { "shared" }));
+            if run.exists() {
+                std::fs::remove_dir_all(&run)?;
+            }
+            let mut cmd = Command::new(&bin);
+            cmd.arg("anchors").arg("--data").arg(data).arg("--out").arg(&run);
+            cmd.args(["--layout", layout, "--epochs", &max_epochs.to_string(), "--warmup", "50", "--stop-below", &target.to_string(), "--no-checkpoint"]);
+            if !axis_aware {
+                cmd.arg("--shared-vocab");
+            }
+            eprintln!("tokenisation ablation: {layout}, {}", if axis_aware { "per-axis" } else { "shared" });
+            let out = cmd.env("CUBECL_AUTOTUNE_LEVEL", "minimal").output()?;
+            ensure!(out.status.success(), "training {layout} failed: {}", String::from_utf8_lossy(&out.stderr));
+            let r: Value = serde_json::from_str(String::from_utf8(out.stdout)?.trim().lines().last().unwrap_or("{}"))?;
+            let run_json: Value = serde_json::from_str(&std::fs::read_to_string(run.join("run.json"))?)?;
+            let tokens = run_json["tokens_or_pairs"].as_f64().unwrap_or(0.0) / run_json["examples"].as_f64().unwrap_or(1.0);
+            let vocab = run_json["model"]["decoder"]["vocab_size"].as_u64().unwrap_or(0).saturating_sub(3);
+            let epochs = r["epochs_to_target"].as_u64().map_or(format!("not within {max_epochs}"), |e| e.to_string());
+            writeln!(
+                md,
+                "| {layout} | {} | {vocab} | {tokens:.0} | {epochs} | {} | {:.0} |",
+                if axis_aware { "per-axis" } else { "shared" },
+                r["steps"],
+                r["seconds"].as_f64().unwrap_or(0.0)
+            )?;
+        }
+    }
+    let body = format!(
+        "Stage I of the tiny preset trained from the same seed (42), batch 4, learning rate 10⁻³ after 50 warm-up steps, on the {} \
+         training shapes of `{}`; an epoch counts once its mean loss is ≤ {target}. Tokens per shape include `<bos>`, `<eos>` and the \
+         pads after `<sep>`; `single` has no centroids, so its sequences are shorter and its task smaller. Machine: {}. Command: `{command}`.\n\n{md}\n",
+        split_rows(data, "train")?.len(),
+        data.display(),
+        machine()
+    );
+    println!("{body}");
+    if docs {
+        update_doc_section("docs/RESULTS.md", "results", &format!("tokenisation-{name}"), &body)?;
     }
     Ok(())
 }
