@@ -1,5 +1,5 @@
 //! `cargo xtask`: project automation. It builds and calls the `quadlink` binary rather than
-//! linking the library crates, so it stays light to compile.
+//! linking the library crates (ql-mesh's PNG encoder aside), so it stays light to compile.
 //!
 //! - `cargo xtask bench info [--runs N]`: times `quadlink info` on a generated 1M-face OBJ and
 //!   writes the table into `docs/BENCHMARKS.md`.

@@ -1,5 +1,5 @@
-//! Loss curves as PNG: a small RGB canvas, a 3×5 digit font for the axis labels, and a PNG
-//! encoder (zlib stored blocks; no compression library needed for plots of this size).
+//! Loss curves as PNG: a small RGB canvas and a 3×5 digit font for the axis labels, written
+//! with ql-mesh's PNG encoder (the one library function the xtask links: ql-mesh is light).
 
 use std::path::Path;
 
@@ -70,22 +70,8 @@ impl Canvas {
 
     /// The image as a PNG file (8-bit RGB), written atomically.
     pub(crate) fn write_png(&self, path: &Path) -> Result<()> {
-        let mut raw = Vec::with_capacity(self.height * (1 + 3 * self.width));
-        for row in self.pixels.chunks(self.width) {
-            raw.push(0); // filter: none
-            raw.extend(row.iter().flatten());
-        }
-        let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
-        let mut ihdr = Vec::new();
-        ihdr.extend((self.width as u32).to_be_bytes());
-        ihdr.extend((self.height as u32).to_be_bytes());
-        ihdr.extend([8, 2, 0, 0, 0]);
-        chunk(&mut png, b"IHDR", &ihdr);
-        chunk(&mut png, b"IDAT", &zlib_stored(&raw));
-        chunk(&mut png, b"IEND", &[]);
-        let tmp = path.with_extension("png.tmp");
-        std::fs::write(&tmp, &png).with_context(|| format!("writing {}", tmp.display()))?;
-        std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+        let rgb: Vec<u8> = self.pixels.iter().flatten().copied().collect();
+        ql_mesh::io::write_atomic(path, |w| ql_mesh::io::write_png(w, self.width, self.height, &rgb)).with_context(|| format!("writing {}", path.display()))
     }
 }
 
@@ -106,46 +92,6 @@ fn glyph(c: char) -> [u8; 5] {
         'e' => [0, 7, 7, 4, 7],
         _ => [0; 5],
     }
-}
-
-fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
-    out.extend((data.len() as u32).to_be_bytes());
-    let start = out.len();
-    out.extend(kind);
-    out.extend(data);
-    let crc = crc32(&out[start..]);
-    out.extend(crc.to_be_bytes());
-}
-
-/// A zlib stream of stored (uncompressed) deflate blocks.
-fn zlib_stored(data: &[u8]) -> Vec<u8> {
-    let mut out = vec![0x78, 0x01];
-    let blocks: Vec<&[u8]> = if data.is_empty() { vec![&[][..]] } else { data.chunks(65_535).collect() };
-    for (i, block) in blocks.iter().enumerate() {
-        out.push(u8::from(i + 1 == blocks.len()));
-        let len = block.len() as u16;
-        out.extend(len.to_le_bytes());
-        out.extend((!len).to_le_bytes());
-        out.extend(*block);
-    }
-    let (mut a, mut b) = (1u32, 0u32);
-    for &byte in data {
-        a = (a + u32::from(byte)) % 65_521;
-        b = (b + a) % 65_521;
-    }
-    out.extend(((b << 16) | a).to_be_bytes());
-    out
-}
-
-pub(crate) fn crc32(data: &[u8]) -> u32 {
-    let mut crc = !0u32;
-    for &byte in data {
-        crc ^= u32::from(byte);
-        for _ in 0..8 {
-            crc = if crc & 1 == 1 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
-        }
-    }
-    !crc
 }
 
 /// A curve to plot: its `(x, y)` points and its colour.
@@ -192,16 +138,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn checksums_match_their_definitions() {
-        // The check values of the CRC-32 and Adler-32 specifications.
-        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
-        let z = zlib_stored(b"Wikipedia");
-        assert_eq!(&z[z.len() - 4..], &0x11E6_0398u32.to_be_bytes());
-        // One stored block: header, final flag, LEN, NLEN, data, Adler-32.
-        assert_eq!(z.len(), 2 + 1 + 4 + 9 + 4);
-    }
-
-    #[test]
     fn png_structure() {
         let dir = std::env::temp_dir().join(format!("xtask-plot-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -212,15 +148,10 @@ mod tests {
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
         assert_eq!(&png[12..16], b"IHDR");
         assert_eq!(u32::from_be_bytes(png[16..20].try_into().unwrap()), 320);
-        // Every chunk's CRC checks out.
-        let mut at = 8;
-        while at < png.len() {
-            let len = u32::from_be_bytes(png[at..at + 4].try_into().unwrap()) as usize;
-            let crc = u32::from_be_bytes(png[at + 8 + len..at + 12 + len].try_into().unwrap());
-            assert_eq!(crc32(&png[at + 4..at + 8 + len]), crc);
-            at += 12 + len;
-        }
-        assert_eq!(at, png.len());
+        // A curve was drawn: the plot is not a blank canvas (which would compress to almost nothing).
+        let blank = dir.join("blank.png");
+        Canvas::new(320, 200).write_png(&blank).unwrap();
+        assert!(png.len() > std::fs::metadata(&blank).unwrap().len() as usize);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
