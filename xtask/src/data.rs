@@ -609,9 +609,10 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
     Ok(())
 }
 
-/// Downloads `package` with `apt-get download` into `debs` (unless a `.deb` of it is there) and
-/// unpacks its meshes and copyright file with `dpkg-deb` + `tar` (never installing it). Returns
-/// the unpacked folder and the package version.
+/// Downloads `package` with `apt-get download` into `debs` (unless a `.deb` of it, or an
+/// unpacked tree from an earlier run, is there) and unpacks its meshes and copyright file with
+/// `dpkg-deb` + `tar` (never installing it). Returns the unpacked folder and the package
+/// version.
 fn fetch_package(debs: &Path, package: &str) -> Result<(PathBuf, String)> {
     std::fs::create_dir_all(debs)?;
     let find = || -> Result<Option<PathBuf>> {
@@ -623,8 +624,16 @@ fn fetch_package(debs: &Path, package: &str) -> Result<(PathBuf, String)> {
         found.sort();
         Ok(found.pop())
     };
+    let dir = debs.join(package);
+    let marker = dir.join(".unpacked");
     let deb = match find()? {
         Some(deb) => deb,
+        // An unpacked tree without its .deb (deleted to save space) is used as it is.
+        None if marker.is_file() => {
+            let version = std::fs::read_to_string(&marker)?.trim().to_string();
+            eprintln!("{package}: using the unpacked {version} in {} (no .deb there; delete that folder to fetch the package again)", dir.display());
+            return Ok((dir, version));
+        }
         None => {
             eprintln!("apt-get download {package}");
             let ok = Command::new("apt-get").args(["download", package]).current_dir(debs).status().context("running apt-get download")?.success();
@@ -634,8 +643,6 @@ fn fetch_package(debs: &Path, package: &str) -> Result<(PathBuf, String)> {
     };
     let version = String::from_utf8(Command::new("dpkg-deb").args(["-f".as_ref(), deb.as_os_str(), "Version".as_ref()]).output()?.stdout)?.trim().to_string();
     ensure!(!version.is_empty(), "dpkg-deb -f {} Version gave nothing", deb.display());
-    let dir = debs.join(package);
-    let marker = dir.join(".unpacked");
     if std::fs::read_to_string(&marker).ok().as_deref() != Some(version.as_str()) {
         if dir.exists() {
             std::fs::remove_dir_all(&dir)?;
