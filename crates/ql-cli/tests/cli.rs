@@ -438,3 +438,21 @@ fn catalog_lists_the_models_of_a_sweet_home_3d_catalog() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("Cargo.toml"), "{}", String::from_utf8_lossy(&bad.stderr));
 }
+
+#[test]
+fn render_writes_a_png_of_the_mesh_and_never_over_its_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("cyl.obj");
+    run_ok(&["primitive", "cylinder", "--radial", "8", "-o", mesh.to_str().unwrap()]);
+    let png = dir.path().join("cyl.png");
+    run_ok(&["render", mesh.to_str().unwrap(), "-o", png.to_str().unwrap(), "--size", "160,120"]);
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    assert_eq!(u32::from_be_bytes(bytes[16..20].try_into().unwrap()), 160);
+    assert_eq!(u32::from_be_bytes(bytes[20..24].try_into().unwrap()), 120);
+    let refused = run(&["render", mesh.to_str().unwrap(), "-o", mesh.to_str().unwrap()]);
+    assert!(!refused.status.success());
+    assert!(ql_mesh::read_mesh(&mesh).is_ok(), "the input is intact");
+    let bad = run(&["render", mesh.to_str().unwrap(), "-o", png.to_str().unwrap(), "--size", "0,10"]);
+    assert!(!bad.status.success());
+}

@@ -116,3 +116,24 @@ fn demo_writes_meshes_and_pictures_with_the_shipped_model() {
     let mesh = ql_mesh::read_mesh(&out.join("output.obj")).unwrap();
     assert_eq!(mesh.n_faces(), 30);
 }
+
+#[test]
+fn reassemble_retrieves_in_the_shipped_models_link_embedding() {
+    let dir = tempfile::tempdir().unwrap();
+    // A shape the shipped model was trained on: its own anchors, retrieved in the learned space.
+    let input = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demo.obj");
+    let (out, report) = (dir.path().join("out.obj"), dir.path().join("r.json"));
+    let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["reassemble", input.to_str().unwrap(), "-o", out.to_str().unwrap(), "--retrieval", "model", "--json", report.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["face_accuracy"].as_f64(), Some(1.0), "{r}");
+    let missing = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["reassemble", input.to_str().unwrap(), "-o", dir.path().join("x.obj").to_str().unwrap(), "--retrieval", "model", "--model", dir.path().join("none").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("none"), "{}", String::from_utf8_lossy(&missing.stderr));
+}
