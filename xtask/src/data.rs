@@ -245,6 +245,24 @@ struct Source {
     stem: String,
 }
 
+impl Source {
+    /// A mesh the `quadlink` generators make (CC0), written by the arguments `generate`.
+    fn generated(generate: Vec<String>, params: String, stem: String, split: Option<&'static str>) -> Self {
+        Source {
+            package: "generated".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            source: format!("quadlink {}", generate.join(" ")),
+            license: "CC0-1.0".into(),
+            author: "QuadLink-rs generators".into(),
+            params,
+            input: None,
+            generate,
+            split,
+            stem,
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
 struct Curated {
     file: PathBuf,
@@ -753,18 +771,9 @@ fn goldberg(opts: &Options) -> Result<()> {
             if let Some(s) = rotation {
                 generate.extend(["--rotation-seed".into(), s.to_string()]);
             }
-            sources.push(Source {
-                package: "generated".into(),
-                version: env!("CARGO_PKG_VERSION").into(),
-                source: format!("quadlink {}", generate.join(" ")),
-                license: "CC0-1.0".into(),
-                author: "QuadLink-rs generators".into(),
-                params: format!("T={t} m={m} n={n} rotation={}", rotation.map_or("none".into(), |s| s.to_string())),
-                input: None,
-                generate,
-                split: Some(if unseen.contains(&i) { "test" } else { "train" }),
-                stem: format!("goldberg-T{t}-r{r}"),
-            });
+            let params = format!("T={t} m={m} n={n} rotation={}", rotation.map_or("none".into(), |s| s.to_string()));
+            let split = if unseen.contains(&i) { "test" } else { "train" };
+            sources.push(Source::generated(generate, params, format!("goldberg-T{t}-r{r}"), Some(split)));
         }
     }
     let mut summary = serde_json::Map::new();
@@ -886,18 +895,8 @@ fn primitives(opts: &Options) -> Result<()> {
     let sources = (0..opts.count)
         .map(|i| {
             let generate = primitive_args(i, opts.seed);
-            Source {
-                package: "generated".into(),
-                version: env!("CARGO_PKG_VERSION").into(),
-                source: format!("quadlink {}", generate.join(" ")),
-                license: "CC0-1.0".into(),
-                author: "QuadLink-rs generators".into(),
-                params: generate[1..].join(" "),
-                input: None,
-                stem: format!("{}-{i}", generate[1]),
-                generate,
-                split: None,
-            }
+            let (params, stem) = (generate[1..].join(" "), format!("{}-{i}", generate[1]));
+            Source::generated(generate, params, stem, None)
         })
         .collect();
     build(opts, "primitives", sources, serde_json::Map::new())

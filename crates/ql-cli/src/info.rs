@@ -1,18 +1,14 @@
 //! `quadlink info`.
 
 use std::path::Path;
-use std::time::Duration;
 
 use anyhow::Result;
-use indicatif::{ProgressBar, ProgressStyle};
 use ql_mesh::{MeshStats, mesh_stats, read_mesh};
 use serde_json::json;
 
 pub fn run(path: &Path, as_json: bool) -> Result<()> {
-    // A spinner while a large file loads; indicatif hides it when stderr is not a terminal.
-    let spinner = ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} {msg}")?);
-    spinner.set_message(format!("reading {}", path.display()));
-    spinner.enable_steady_tick(Duration::from_millis(100));
+    // A spinner while a large file loads.
+    let spinner = crate::output::spinner(&format!("reading {}", path.display()))?;
     let mesh = read_mesh(path);
     spinner.finish_and_clear();
     let stats = mesh_stats(&mesh?);

@@ -36,3 +36,12 @@ pub fn write_text(path: &Path, text: &str, inputs: &[&Path]) -> Result<()> {
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
+
+/// A spinner with a message and the time elapsed, on stderr (indicatif hides it when stderr is
+/// not a terminal). Call `finish_and_clear` when the step is done.
+pub fn spinner(message: &str) -> Result<indicatif::ProgressBar> {
+    let bar = indicatif::ProgressBar::new_spinner().with_style(indicatif::ProgressStyle::with_template("{spinner} {msg} {elapsed}")?);
+    bar.set_message(message.to_string());
+    bar.enable_steady_tick(std::time::Duration::from_millis(100));
+    Ok(bar)
+}

@@ -2,10 +2,9 @@
 //! Stage I (anchors), Stage II (link embeddings) and Stage III (face assembly).
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use indicatif::{ProgressBar, ProgressStyle};
 use ql_assembly::{AssemblyConfig, AssemblyInput, Retrieval, assemble};
 use ql_mesh::clean::{CleanConfig, clean};
 use ql_mesh::nalgebra::{Point3, Vector3};
@@ -13,7 +12,7 @@ use ql_mesh::{Normalization, PolyMesh, SampleConfig, estimate_normals, farthest_
 use ql_models::{Backend, QuadLinkModel, SamplerConfig};
 use serde_json::json;
 
-use crate::output::{refuse_overwrite, write_json, write_mesh};
+use crate::output::{refuse_overwrite, spinner, write_json, write_mesh};
 
 /// `T_max` of the paper's topology conditioning.
 const T_MAX: f32 = 500.0;
@@ -75,13 +74,6 @@ pub fn model_dir(explicit: Option<&Path>) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/tiny")
 }
 
-fn stage(message: &str) -> Result<ProgressBar> {
-    let bar = ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} {msg} {elapsed}")?);
-    bar.set_message(message.to_string());
-    bar.enable_steady_tick(Duration::from_millis(100));
-    Ok(bar)
-}
-
 /// What `generate` made, for `demo` and the report.
 pub struct Output {
     /// The mesh in the input's frame.
@@ -132,17 +124,17 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     }
     let backend = Backend::from_name(&a.backend)?;
     let device = backend.device()?;
-    let bar = stage("loading the model")?;
+    let bar = spinner("loading the model")?;
     let model = QuadLinkModel::load(&dir, &device).with_context(|| format!("loading the model in {}", dir.display()))?;
     bar.finish_and_clear();
     let n_points = model.n_points();
 
     // The model's frame: the input's bounding box scaled into [-1, 1]^3.
     let frame = Normalization::of_points(input.positions()).with_context(|| format!("{name}: no extent to normalise"))?;
-    let is_mesh = input.n_faces() > 0;
-    let (positions, normals): (Vec<Point3<f64>>, Vec<Vector3<f64>>) = if is_mesh {
-        let unit = frame.apply_mesh(input)?;
-        let s = sample_surface(&unit, &SampleConfig { n_points, seed: a.seed })?;
+    // A mesh input in the model's frame: sampled for the encoder, and compared at the end.
+    let unit_input = if input.n_faces() > 0 { Some(frame.apply_mesh(input)?) } else { None };
+    let (positions, normals): (Vec<Point3<f64>>, Vec<Vector3<f64>>) = if let Some(unit) = &unit_input {
+        let s = sample_surface(unit, &SampleConfig { n_points, seed: a.seed })?;
         (s.points, s.normals)
     } else {
         let points: Vec<Point3<f64>> = input.positions().iter().map(|&p| frame.apply(p)).collect();
@@ -160,11 +152,11 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let cloud: Vec<f32> = positions.iter().zip(&normals).flat_map(|(p, n)| [p.x, p.y, p.z, n.x, n.y, n.z].map(|v| v as f32)).collect();
 
     let sampler = SamplerConfig::new().with_seed(a.seed).with_temperature(a.temperature).with_top_k(a.top_k).with_top_p(a.top_p);
-    let bar = stage("stage I and II: anchors and their links")?;
+    let bar = spinner("stage I and II: anchors and their links")?;
     let p = model.predict(&cloud, a.topology.map(|t| t as f32 / T_MAX), &sampler)?;
     bar.finish_and_clear();
 
-    let bar = stage("stage III: faces")?;
+    let bar = spinner("stage III: faces")?;
     let start = Instant::now();
     let config = AssemblyConfig { arities: a.arities.clone(), ..AssemblyConfig::default() };
     let retrieval = Retrieval::Embeddings { vertices: &p.vertex_embeddings, centroids: &p.centroid_embeddings, dim: p.dim };
@@ -174,9 +166,9 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let stage_3 = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
 
-    let (cd, hd) = if is_mesh && unit_mesh.n_faces() > 0 {
-        let bar = stage("comparing with the input")?;
-        let d = ql_eval::chamfer_hausdorff(&unit_mesh, &frame.apply_mesh(input)?, &ql_eval::ChamferConfig::default())?;
+    let (cd, hd) = if let Some(unit) = unit_input.as_ref().filter(|_| unit_mesh.n_faces() > 0) {
+        let bar = spinner("comparing with the input")?;
+        let d = ql_eval::chamfer_hausdorff(&unit_mesh, unit, &ql_eval::ChamferConfig::default())?;
         bar.finish_and_clear();
         (Some(d.cd), Some(d.hd))
     } else {

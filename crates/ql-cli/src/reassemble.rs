@@ -163,13 +163,15 @@ pub fn run(a: &Args) -> Result<()> {
     Ok(())
 }
 
-/// The trained link model's embeddings of a normalised mesh's own anchors.
+/// The trained link model's embeddings of a normalised mesh's own anchors (only the folder's
+/// `links/` checkpoint is loaded).
 #[cfg(feature = "models")]
 fn learned_embedding(a: &Args, mesh: &PolyMesh, centroids: &[ql_mesh::nalgebra::Point3<f64>]) -> Result<(Vec<f32>, Vec<f32>, usize)> {
-    let dir = crate::pipeline::model_dir(a.model.as_deref());
-    let model = ql_models::QuadLinkModel::load(&dir, &ql_models::Backend::Flex.device()?).with_context(|| format!("loading the model in {}", dir.display()))?;
-    let s = ql_mesh::sample_surface(mesh, &ql_mesh::SampleConfig { n_points: model.link_config.encoder.n_points, seed: a.seed })?;
+    let dir = crate::pipeline::model_dir(a.model.as_deref()).join("links");
+    let device = ql_models::Backend::Flex.device()?;
+    let (links, config, _) = ql_models::load_link_model(&dir, &device).with_context(|| format!("loading the link model in {}", dir.display()))?;
+    let s = ql_mesh::sample_surface(mesh, &ql_mesh::SampleConfig { n_points: config.encoder.n_points, seed: a.seed })?;
     let points: Vec<f32> = s.points.iter().zip(&s.normals).flat_map(|(p, n)| [p.x, p.y, p.z, n.x, n.y, n.z].map(|v| v as f32)).collect();
-    let (v, c) = model.embed(&points, mesh.positions(), centroids);
-    Ok((v, c, model.links.embed_dim()))
+    let (v, c) = ql_models::pipeline::embed_anchors(&links, &device, &points, mesh.positions(), centroids);
+    Ok((v, c, links.embed_dim()))
 }

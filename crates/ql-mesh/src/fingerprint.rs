@@ -47,20 +47,21 @@ pub fn fingerprint(mesh: &PolyMesh) -> Option<u64> {
     Some(h.0)
 }
 
-/// The smallest of a cycle's rotations, read either way round.
+/// The smallest of a cycle's rotations, read either way round. Candidates are compared in
+/// place; only the winner is built.
 fn canonical_cycle(cycle: Vec<[u32; 3]>) -> Vec<[u32; 3]> {
     let n = cycle.len();
-    let mut best: Option<Vec<[u32; 3]>> = None;
+    let at = |start: usize, backwards: bool, i: usize| if backwards { cycle[(start + n - i) % n] } else { cycle[(start + i) % n] };
+    let mut best = (0, false);
     for backwards in [false, true] {
         for start in 0..n {
-            let candidate: Vec<[u32; 3]> =
-                (0..n).map(|i| if backwards { cycle[(start + n - i) % n] } else { cycle[(start + i) % n] }).collect();
-            if best.as_ref().is_none_or(|b| candidate < *b) {
-                best = Some(candidate);
+            let candidate = (0..n).map(|i| at(start, backwards, i));
+            if candidate.lt((0..n).map(|i| at(best.0, best.1, i))) {
+                best = (start, backwards);
             }
         }
     }
-    best.unwrap_or(cycle)
+    (0..n).map(|i| at(best.0, best.1, i)).collect()
 }
 
 /// 64-bit FNV-1a over little-endian words: fixed by its definition, unlike `std`'s hashers,

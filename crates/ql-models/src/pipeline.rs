@@ -93,25 +93,30 @@ impl QuadLinkModel {
         Ok(Prediction { generated, vertices, centroids, vertex_embeddings, centroid_embeddings, dim, seconds: [stage_1, start.elapsed().as_secs_f64()] })
     }
 
-    /// Stage II alone: unit link embeddings (`dim` floats per row) of `vertices` and
-    /// `centroids` for the shape sampled as `points` (`[n, 6]`, normalised), e.g. a mesh's own
-    /// anchors for the paper's retrieval ablation.
+    /// Stage II alone for this model: see [`embed_anchors`].
     pub fn embed(&self, points: &[f32], vertices: &[Point3<f64>], centroids: &[Point3<f64>]) -> (Vec<f32>, Vec<f32>) {
-        let dim = self.links.embed_dim();
-        let a = vertices.len() + centroids.len();
-        if a == 0 || points.len() < 6 {
-            return (Vec::new(), Vec::new());
-        }
-        let positions: Vec<f32> = vertices.iter().chain(centroids).flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
-        let kinds: Vec<i64> = std::iter::repeat_n(VERTEX, vertices.len()).chain(std::iter::repeat_n(CENTROID, centroids.len())).collect();
-        let n = points.len() / 6;
-        let e = self.links.forward(
-            Tensor::<3>::from_data(TensorData::new(points[..6 * n].to_vec(), [1, n, 6]), &self.device),
-            Tensor::<3>::from_data(TensorData::new(positions, [1, a, 3]), &self.device),
-            Tensor::<2, Int>::from_data(TensorData::new(kinds, [1, a]), &self.device),
-        );
-        let mut all = crate::to_vec(e);
-        let centroid_part = all.split_off(vertices.len() * dim);
-        (all, centroid_part)
+        embed_anchors(&self.links, &self.device, points, vertices, centroids)
     }
+}
+
+/// Stage II alone: unit link embeddings (`links.embed_dim()` floats per row) of `vertices` and
+/// `centroids` for the shape sampled as `points` (`[n, 6]`, normalised), e.g. a mesh's own
+/// anchors for the paper's retrieval ablation. Empty without anchors or points.
+pub fn embed_anchors(links: &LinkModel, device: &Device, points: &[f32], vertices: &[Point3<f64>], centroids: &[Point3<f64>]) -> (Vec<f32>, Vec<f32>) {
+    let dim = links.embed_dim();
+    let a = vertices.len() + centroids.len();
+    if a == 0 || points.len() < 6 {
+        return (Vec::new(), Vec::new());
+    }
+    let positions: Vec<f32> = vertices.iter().chain(centroids).flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+    let kinds: Vec<i64> = std::iter::repeat_n(VERTEX, vertices.len()).chain(std::iter::repeat_n(CENTROID, centroids.len())).collect();
+    let n = points.len() / 6;
+    let e = links.forward(
+        Tensor::<3>::from_data(TensorData::new(points[..6 * n].to_vec(), [1, n, 6]), device),
+        Tensor::<3>::from_data(TensorData::new(positions, [1, a, 3]), device),
+        Tensor::<2, Int>::from_data(TensorData::new(kinds, [1, a]), device),
+    );
+    let mut all = crate::to_vec(e);
+    let centroid_part = all.split_off(vertices.len() * dim);
+    (all, centroid_part)
 }
