@@ -70,8 +70,40 @@ pub fn corner_faces(mesh: &PolyMesh) -> Vec<u32> {
 }
 
 impl EdgeTable {
-    /// Builds the table; `corner_to_face` is [`corner_faces`] of the same mesh. O(C log C).
+    /// Builds the table; `corner_to_face` is [`corner_faces`] of the same mesh. O(C + V): the
+    /// sides are bucketed by their lower vertex (a counting sort, stable in corner order), and
+    /// each bucket (about one vertex's valence of sides) is sorted on its own. The result is
+    /// exactly that of [`EdgeTable::build_reference`], the plain comparison sort.
     pub fn build(mesh: &PolyMesh, corner_to_face: &[u32]) -> Self {
+        let n_corners = mesh.n_corners();
+        let ends: Vec<(u32, u32)> = (0..n_corners as u32).map(|c| side_vertices(mesh, corner_to_face, c)).collect();
+        let n_vertices = mesh.n_vertices();
+        let mut start = vec![0u32; n_vertices + 1];
+        for &(a, b) in &ends {
+            start[a.min(b) as usize + 1] += 1;
+        }
+        for v in 0..n_vertices {
+            start[v + 1] += start[v];
+        }
+        let mut fill = start.clone();
+        let mut sides = vec![Side { key: 0, corner_idx: 0 }; n_corners];
+        for (c, &(a, b)) in ends.iter().enumerate() {
+            let slot = &mut fill[a.min(b) as usize];
+            sides[*slot as usize] = Side { key: edge_key(a, b), corner_idx: c as u32 };
+            *slot += 1;
+        }
+        for v in 0..n_vertices {
+            let bucket = &mut sides[start[v] as usize..start[v + 1] as usize];
+            if bucket.len() > 1 {
+                bucket.sort_unstable_by_key(|s| (s.key, s.corner_idx));
+            }
+        }
+        Self::from_sorted(sides)
+    }
+
+    /// The same table by one comparison sort of all sides, O(C log C): the reference that tests
+    /// compare [`EdgeTable::build`] with.
+    pub fn build_reference(mesh: &PolyMesh, corner_to_face: &[u32]) -> Self {
         let mut sides: Vec<Side> = (0..mesh.n_corners() as u32)
             .map(|c| {
                 let (a, b) = side_vertices(mesh, corner_to_face, c);
@@ -80,6 +112,10 @@ impl EdgeTable {
             .collect();
         // Keys and corner indices are unique pairs, so an unstable sort is deterministic.
         sides.sort_unstable_by_key(|s| (s.key, s.corner_idx));
+        Self::from_sorted(sides)
+    }
+
+    fn from_sorted(sides: Vec<Side>) -> Self {
         let mut groups = Vec::with_capacity(sides.len() / 2 + 2);
         for (i, s) in sides.iter().enumerate() {
             if i == 0 || sides[i - 1].key != s.key {

@@ -83,10 +83,14 @@ pub fn planarity_deviation(points: &[Point3<f64>]) -> f64 {
 /// "bow-tie" and star polygons as well as concave ones). Collinear corners (zero turn) count
 /// as not strictly convex.
 pub fn is_convex(points: &[Point3<f64>]) -> bool {
-    let Some(n) = unit_normal(points) else { return false };
+    unit_normal(points).is_some_and(|n| is_convex_about(points, &n))
+}
+
+/// [`is_convex`] with the polygon's unit Newell normal already at hand.
+pub(crate) fn is_convex_about(points: &[Point3<f64>], n: &Vector3<f64>) -> bool {
     // Turns are measured in the projection on the Newell plane, where the turning angles of a
     // closed polygon sum to exactly 2πk (k = 1 for a simple convex one), planar or not.
-    let (u, v) = crate::triangulate::plane_basis(&n);
+    let (u, v) = crate::triangulate::plane_basis(n);
     let project = |p: &Point3<f64>| (p.coords.dot(&u), p.coords.dot(&v));
     // Small polygons (every quad of the Tri-to-Quad prefilter) are projected without allocating.
     let mut small = [(0.0, 0.0); 8];

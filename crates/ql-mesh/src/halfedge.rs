@@ -142,11 +142,12 @@ impl HalfEdgeMesh {
         let mut n_boundary_edges = 0;
 
         let mut paired = Vec::new();
+        let mut dirs: Vec<(u32, u32)> = Vec::new();
         for e in 0..table.n_edges() {
             let group = table.group(e);
             n_boundary_edges += usize::from(group.len() == 1);
-            let dirs: Vec<(u32, u32)> =
-                group.iter().map(|s| side_vertices(mesh, &corner_to_face, s.corner_idx)).collect();
+            dirs.clear();
+            dirs.extend(group.iter().map(|s| side_vertices(mesh, &corner_to_face, s.corner_idx)));
             let (a, b) = dirs[0];
             if group.len() > 2 {
                 nonmanifold_edges.push((VertexId(a.min(b)), VertexId(a.max(b))));

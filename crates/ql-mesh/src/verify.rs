@@ -3,7 +3,7 @@
 
 use nalgebra::Point3;
 
-use crate::geometry::{is_convex, normal_angle, unit_normal, vertex_centroid};
+use crate::geometry::{is_convex, is_convex_about, normal_angle, unit_normal, vertex_centroid};
 
 /// Angles within this many degrees of a threshold count as on it: a corner that is exactly
 /// 30° by construction (the fan of a 12-gon cap) comes out of floating point as 29.99999999999°
@@ -139,6 +139,39 @@ pub fn check_polygon(points: &[Point3<f64>], check: &PolygonCheck) -> Result<(),
     Ok(())
 }
 
+/// [`check_polygon`] for a quad, computing each quantity once, and returning the four corner
+/// angles (radians, as [`corner_angle`]) of a quad that passes. Same verdict and the same
+/// rejection as [`check_polygon`] on every input (the tests compare the two); the Tri-to-Quad
+/// prefilter runs it on every candidate and reuses the angles for its weights.
+///
+/// # Errors
+/// The first [`Rejection`], as [`check_polygon`].
+pub fn check_quad(quad: &[Point3<f64>; 4], check: &PolygonCheck) -> Result<[f64; 4], Rejection> {
+    let Some(normal) = unit_normal(quad) else { return Err(Rejection::Degenerate) };
+    if (0..4).any(|i| quad[i] == quad[(i + 1) % 4]) {
+        return Err(Rejection::Degenerate);
+    }
+    let mut angles = [0.0; 4];
+    for (corner, angle) in angles.iter_mut().enumerate() {
+        *angle = corner_angle(quad, corner);
+        let degrees = angle.to_degrees();
+        if !(check.angle_min_deg - ANGLE_EPS_DEG..=check.angle_max_deg + ANGLE_EPS_DEG).contains(&degrees) {
+            return Err(Rejection::Angle { corner, degrees });
+        }
+    }
+    if !is_convex_about(quad, &normal) {
+        return Err(Rejection::NotConvex);
+    }
+    let folds = diagonal_dihedrals(quad).ok_or(Rejection::Degenerate)?;
+    for (diagonal, f) in folds.into_iter().enumerate() {
+        let degrees = f.to_degrees();
+        if degrees > check.dihedral_max_deg + ANGLE_EPS_DEG {
+            return Err(Rejection::Dihedral { diagonal, degrees });
+        }
+    }
+    Ok(angles)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -184,5 +217,24 @@ mod tests {
         assert!(matches!(got, Err(Rejection::NonPlanar { .. })), "{got:?}");
         let tri = [Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.0, 0.0), Point3::new(0.5, 0.8, 0.0)];
         assert_eq!(check_polygon(&tri, &c), Ok(()));
+    }
+
+    proptest::proptest! {
+        /// The quad fast path and the general check agree on every quad: random corners on a
+        /// small grid (coincident, collinear, folded, bow-tie and concave quads all occur) and
+        /// random thresholds.
+        #[test]
+        fn check_quad_is_check_polygon(
+            corners in proptest::array::uniform4(proptest::array::uniform3(-2i8..=2)),
+            lo in 0.0f64..60.0, hi in 100.0f64..180.0, fold in 0.0f64..90.0,
+        ) {
+            let q = corners.map(|[x, y, z]| Point3::new(f64::from(x), f64::from(y), 0.5 * f64::from(z)));
+            let c = PolygonCheck { angle_min_deg: lo, angle_max_deg: hi, dihedral_max_deg: fold, ..PolygonCheck::default() };
+            let fast = check_quad(&q, &c);
+            proptest::prop_assert_eq!(fast.map(|_| ()), check_polygon(&q, &c));
+            if let Ok(angles) = fast {
+                proptest::prop_assert_eq!(angles.to_vec(), corner_angles(&q));
+            }
+        }
     }
 }

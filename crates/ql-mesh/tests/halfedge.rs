@@ -6,6 +6,7 @@ use ql_mesh::generators::{
     BoxParams, CapStyle, ConeParams, CylinderParams, ExtrudeParams, GoldbergParams, LatheParams, TorusParams, box_mesh,
     cone, cylinder, extrude, goldberg, lathe, torus,
 };
+use ql_mesh::edges::{EdgeTable, corner_faces};
 use ql_mesh::{FaceId, HalfEdgeId, HalfEdgeMesh, PolyMesh, VertexId, mesh_stats, read_mesh};
 use proptest::prelude::*;
 
@@ -189,5 +190,10 @@ proptest! {
         let mesh = PolyMesh::new(positions, faces).unwrap();
         let he = HalfEdgeMesh::build(&mesh);
         check_invariants(&mesh, &he);
+        // The bucketed edge table is exactly the comparison-sorted reference.
+        let corners = corner_faces(&mesh);
+        let (fast, reference) = (EdgeTable::build(&mesh, &corners), EdgeTable::build_reference(&mesh, &corners));
+        prop_assert_eq!(fast.sides, reference.sides);
+        prop_assert_eq!(fast.groups, reference.groups);
     }
 }

@@ -4,12 +4,12 @@ use std::collections::HashSet;
 use std::time::Instant;
 
 use ql_mesh::nalgebra::{Point3, Vector3};
-use ql_mesh::verify::{PolygonCheck, Rejection, check_polygon};
+use ql_mesh::verify::{PolygonCheck, Rejection, check_quad};
 use ql_mesh::{FaceId, HalfEdgeId, HalfEdgeMesh, PolyMesh, VertexId, newell_normal};
 use rayon::prelude::*;
 
 use crate::matching::{Graph, greedy_matching, max_weight_matching, verify_optimal};
-use crate::weights::{principal_direction, q_align, q_angle};
+use crate::weights::{principal_direction, q_align, q_angle_of};
 use crate::Tri2QuadError;
 
 /// Weights are rounded to this grid before matching: `w_int = 2 · round(w · 2^20)` (even, so the
@@ -132,7 +132,7 @@ struct Candidate {
 ///    non-manifold and orientation-conflicting edges are never merged; non-triangle faces pass
 ///    through unchanged, in their original order of corners).
 /// 2. Prefilter: the triangles' normals agree (positive dot product) and the quad passes
-///    [`check_polygon`] (corner angles, convexity, both diagonal folds).
+///    [`check_quad`] (corner angles, convexity, both diagonal folds).
 /// 3. Weights `w = α₁·Q_angle + α₂·Q_align` (see [`weights`](crate::weights)).
 /// 4. Matching: the exact maximum-weight matching on the triangle dual graph (each triangle in
 ///    at most one quad), or greedy.
@@ -221,13 +221,13 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
                 let x = he.destination(he.next(he.twin(h)));
                 let quad = [u.0, x.0, v.0, w.0];
                 let pts = quad.map(|i| mesh.position(i));
-                match check_polygon(&pts, &config.check) {
-                    Ok(()) => {}
+                let angles = match check_quad(&pts, &config.check) {
+                    Ok(angles) => angles,
                     Err(Rejection::Degenerate) => return Verdict::Degenerate,
                     Err(Rejection::Angle { .. }) => return Verdict::Angle,
                     Err(Rejection::NotConvex) => return Verdict::Convexity,
                     Err(Rejection::Dihedral { .. } | Rejection::NonPlanar { .. }) => return Verdict::Dihedral,
-                }
+                };
                 let edge_normal = (n0 + n1).normalize();
                 ring_normals.clear();
                 ring_areas.clear();
@@ -241,7 +241,7 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
                 }
                 let principal = principal_direction(&edge_normal, ring_normals, ring_areas);
                 let dir = (mesh.position(v.0) - mesh.position(u.0)).normalize();
-                let weight = config.alpha_angle * q_angle(&pts) + config.alpha_align * q_align(&dir, principal);
+                let weight = config.alpha_angle * q_angle_of(&angles) + config.alpha_align * q_align(&dir, principal);
                 Verdict::Keep(Candidate { t0: f0.0, t1: f1.0, quad, weight })
             },
         )

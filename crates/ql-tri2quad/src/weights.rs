@@ -27,7 +27,13 @@ pub const UNDEFINED_ALIGN: f64 = std::f64::consts::FRAC_2_PI;
 /// `Q_angle = Σ max(0, 90° − |θᵢ − 90°|) / 360°` over the quad's four corner angles: 1 for a
 /// rectangle, smaller for skewed quads.
 pub fn q_angle(quad: &[Point3<f64>; 4]) -> f64 {
-    (0..4).map(|i| (90.0 - (corner_angle(quad, i).to_degrees() - 90.0).abs()).max(0.0)).sum::<f64>() / 360.0
+    q_angle_of(&[0, 1, 2, 3].map(|i| corner_angle(quad, i)))
+}
+
+/// [`q_angle`] from the four corner angles (radians), as [`check_quad`](ql_mesh::verify::check_quad)
+/// returns them.
+pub fn q_angle_of(angles: &[f64; 4]) -> f64 {
+    angles.iter().map(|a| (90.0 - (a.to_degrees() - 90.0).abs()).max(0.0)).sum::<f64>() / 360.0
 }
 
 /// The principal (maximum curvature) direction from the normals of the faces around an edge,

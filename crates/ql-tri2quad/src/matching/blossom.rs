@@ -58,6 +58,8 @@ struct Solver<'a> {
     labelend: Vec<i64>,
     inblossom: Vec<u32>,
     blossomparent: Vec<i64>,
+    /// Children of blossom `b` at `b − n` (grown as blossoms are first used: most graphs need
+    /// few, so nothing is allocated per possible blossom).
     blossomchilds: Vec<Vec<u32>>,
     blossombase: Vec<i64>,
     blossomendps: Vec<Vec<u32>>,
@@ -73,8 +75,11 @@ struct Solver<'a> {
     mode: Mode,
     /// The root vertex of the tree of each labelled top-level blossom.
     tree_root: Vec<u32>,
-    /// Top-level blossoms labelled in each tree (by root vertex); may hold stale entries.
-    tree_members: Vec<Vec<u32>>,
+    /// Top-level blossoms labelled in each tree: `tree_lists[tree_slot[root]]` (a slot is taken
+    /// when a tree starts and returned when it dissolves); may hold stale entries.
+    tree_slot: Vec<u32>,
+    tree_lists: Vec<Vec<u32>>,
+    free_lists: Vec<u32>,
     scratch: Vec<u32>,
     /// Lazy duals (all modes; only `Heap` advances `now`). The search has changed duals by
     /// `now` in total; a top-level blossom's stored vertex and blossom duals are exact as of
@@ -229,9 +234,9 @@ impl<'a> Solver<'a> {
             labelend: vec![NONE; 2 * n],
             inblossom: (0..n as u32).collect(),
             blossomparent: vec![NONE; 2 * n],
-            blossomchilds: vec![Vec::new(); 2 * n],
+            blossomchilds: Vec::new(),
             blossombase,
-            blossomendps: vec![Vec::new(); 2 * n],
+            blossomendps: Vec::new(),
             // Best edges and their scratch exist in Restart mode only (Heap mode keeps events).
             bestedge: if mode == Mode::Restart { vec![NONE; 2 * n] } else { Vec::new() },
             // Only Restart mode keeps per-blossom best-edge lists.
@@ -244,7 +249,9 @@ impl<'a> Solver<'a> {
             touched: Vec::new(),
             mode,
             tree_root: vec![u32::MAX; 2 * n],
-            tree_members: vec![Vec::new(); n],
+            tree_slot: if mode == Mode::Restart { Vec::new() } else { vec![u32::MAX; n] },
+            tree_lists: Vec::new(),
+            free_lists: Vec::new(),
             scratch: Vec::new(),
             now: 0,
             stamp: vec![0; 2 * n],
@@ -338,7 +345,7 @@ impl<'a> Solver<'a> {
             if (t as usize) < self.n {
                 out.push(t);
             } else {
-                stack.extend(self.blossomchilds[t as usize].iter().rev());
+                stack.extend(self.blossomchilds[t as usize - self.n].iter().rev());
             }
         }
     }
@@ -367,9 +374,9 @@ impl<'a> Solver<'a> {
         let root = if p == NONE { w } else { self.tree_root[self.inblossom[self.endpoint[p as usize] as usize] as usize] };
         self.join_tree(b, root);
         if t == 1 {
-            let mut leaves = Vec::new();
-            self.leaves(b as u32, &mut leaves);
-            self.queue.extend(leaves);
+            let mut queue = std::mem::take(&mut self.queue);
+            self.leaves(b as u32, &mut queue);
+            self.queue = queue;
         } else {
             let base = self.blossombase[b] as usize;
             let mp = self.mate[base];
@@ -381,7 +388,15 @@ impl<'a> Solver<'a> {
     fn join_tree(&mut self, b: usize, root: u32) {
         self.tree_root[b] = root;
         if self.persistent() {
-            self.tree_members[root as usize].push(b as u32);
+            let mut slot = self.tree_slot[root as usize];
+            if slot == u32::MAX {
+                slot = self.free_lists.pop().unwrap_or_else(|| {
+                    self.tree_lists.push(Vec::new());
+                    self.tree_lists.len() as u32 - 1
+                });
+                self.tree_slot[root as usize] = slot;
+            }
+            self.tree_lists[slot as usize].push(b as u32);
         }
     }
 
@@ -425,6 +440,10 @@ impl<'a> Solver<'a> {
         let mut bv = self.inblossom[v as usize];
         let mut bw = self.inblossom[w as usize];
         let b = self.unusedblossoms.pop().expect("at most n blossoms exist at once") as usize;
+        if b - self.n >= self.blossomchilds.len() {
+            self.blossomchilds.resize_with(b - self.n + 1, Vec::new);
+            self.blossomendps.resize_with(b - self.n + 1, Vec::new);
+        }
         self.blossombase[b] = i64::from(base);
         self.blossomparent[b] = NONE;
         self.blossomparent[bb as usize] = b as i64;
@@ -481,8 +500,8 @@ impl<'a> Solver<'a> {
                 self.label[child as usize] = 0;
                 self.labelend[child as usize] = NONE;
             }
-            self.blossomchilds[b] = path;
-            self.blossomendps[b] = endps;
+            self.blossomchilds[b - self.n] = path;
+            self.blossomendps[b - self.n] = endps;
             return;
         }
         // The least-slack edge from the new blossom to each neighbouring S-blossom.
@@ -537,15 +556,15 @@ impl<'a> Solver<'a> {
             }
         }
         self.blossombestedges[b] = Some(best_list);
-        self.blossomchilds[b] = path;
-        self.blossomendps[b] = endps;
+        self.blossomchilds[b - self.n] = path;
+        self.blossomendps[b - self.n] = endps;
     }
 
     /// Expands blossom `b` into its children; in mid-stage (`endstage == false`) a T-blossom's
     /// children on the even path are relabelled.
     fn expand_blossom(&mut self, b: usize, endstage: bool) {
         self.settle(b);
-        let childs = self.blossomchilds[b].clone();
+        let childs = self.blossomchilds[b - self.n].clone();
         for &s in &childs {
             let s = s as usize;
             self.blossomparent[s] = NONE;
@@ -563,7 +582,7 @@ impl<'a> Solver<'a> {
         if !endstage && self.label[b] == 2 {
             let len = childs.len() as i64;
             let at = |j: i64| childs[j.rem_euclid(len) as usize];
-            let endps = self.blossomendps[b].clone();
+            let endps = self.blossomendps[b - self.n].clone();
             let endp_at = |j: i64| endps[j.rem_euclid(len) as usize];
             let entry_vertex = self.endpoint[(self.labelend[b] ^ 1) as usize];
             let entrychild = self.inblossom[entry_vertex as usize];
@@ -643,8 +662,8 @@ impl<'a> Solver<'a> {
         }
         self.label[b] = 0;
         self.labelend[b] = NONE;
-        self.blossomchilds[b].clear();
-        self.blossomendps[b].clear();
+        self.blossomchilds[b - self.n].clear();
+        self.blossomendps[b - self.n].clear();
         self.blossombase[b] = NONE;
         if let Some(list) = self.blossombestedges.get_mut(b) {
             *list = None;
@@ -663,8 +682,8 @@ impl<'a> Solver<'a> {
         if t >= self.n {
             self.augment_blossom(t, v);
         }
-        let len = self.blossomchilds[b].len() as i64;
-        let i = self.blossomchilds[b].iter().position(|&c| c as usize == t).expect("t is a child of b") as i64;
+        let len = self.blossomchilds[b - self.n].len() as i64;
+        let i = self.blossomchilds[b - self.n].iter().position(|&c| c as usize == t).expect("t is a child of b") as i64;
         let mut j = i;
         let (jstep, endptrick): (i64, i64) = if i & 1 != 0 {
             j -= len;
@@ -674,22 +693,22 @@ impl<'a> Solver<'a> {
         };
         while j != 0 {
             j += jstep;
-            let t1 = self.blossomchilds[b][j.rem_euclid(len) as usize] as usize;
-            let p = i64::from(self.blossomendps[b][(j - endptrick).rem_euclid(len) as usize]) ^ endptrick;
+            let t1 = self.blossomchilds[b - self.n][j.rem_euclid(len) as usize] as usize;
+            let p = i64::from(self.blossomendps[b - self.n][(j - endptrick).rem_euclid(len) as usize]) ^ endptrick;
             if t1 >= self.n {
                 self.augment_blossom(t1, self.endpoint[p as usize]);
             }
             j += jstep;
-            let t2 = self.blossomchilds[b][j.rem_euclid(len) as usize] as usize;
+            let t2 = self.blossomchilds[b - self.n][j.rem_euclid(len) as usize] as usize;
             if t2 >= self.n {
                 self.augment_blossom(t2, self.endpoint[(p ^ 1) as usize]);
             }
             self.mate[self.endpoint[p as usize] as usize] = p ^ 1;
             self.mate[self.endpoint[(p ^ 1) as usize] as usize] = p;
         }
-        self.blossomchilds[b].rotate_left(i as usize);
-        self.blossomendps[b].rotate_left(i as usize);
-        self.blossombase[b] = self.blossombase[self.blossomchilds[b][0] as usize];
+        self.blossomchilds[b - self.n].rotate_left(i as usize);
+        self.blossomendps[b - self.n].rotate_left(i as usize);
+        self.blossombase[b] = self.blossombase[self.blossomchilds[b - self.n][0] as usize];
         debug_assert_eq!(self.blossombase[b], i64::from(v));
     }
 
@@ -740,8 +759,12 @@ impl<'a> Solver<'a> {
     fn dissolve(&mut self, roots: [u32; 2]) {
         let mut region: Vec<u32> = Vec::new();
         for root in roots {
-            let members = std::mem::take(&mut self.tree_members[root as usize]);
-            for b in members {
+            let slot = std::mem::replace(&mut self.tree_slot[root as usize], u32::MAX);
+            if slot == u32::MAX {
+                continue;
+            }
+            let members = std::mem::take(&mut self.tree_lists[slot as usize]);
+            for &b in &members {
                 let bu = b as usize;
                 let top = self.blossomparent[bu] == NONE && (bu < self.n || self.blossombase[bu] >= 0);
                 if !top || self.label[bu] == 0 || self.tree_root[bu] != root {
@@ -761,6 +784,10 @@ impl<'a> Solver<'a> {
                 }
                 region.extend(leaves);
             }
+            let mut members = members;
+            members.clear();
+            self.tree_lists[slot as usize] = members;
+            self.free_lists.push(slot);
         }
         // Expansion made child blossoms top-level; their labels are from before they merged.
         for &v in &region {
