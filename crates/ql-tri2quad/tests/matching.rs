@@ -42,8 +42,33 @@ fn random_graph(max_n: usize, max_w: i64) -> impl Strategy<Value = Graph> {
     })
 }
 
+/// Graphs with a few hubs joined to most vertices plus random edges, weights from a small
+/// range (many ties): high-degree vertices and equal event times, the cases where the solver
+/// examines single edges instead of rescanning a vertex.
+fn hub_graph(max_n: usize, max_w: i64) -> impl Strategy<Value = Graph> {
+    (4..=max_n).prop_flat_map(move |n| {
+        let hubs = proptest::collection::vec((0..n as u32, proptest::collection::vec((0..n as u32, 1..=max_w), n / 2..n)), 1..4);
+        let random = proptest::collection::vec((0..n as u32, 0..n as u32, 1..=max_w), 0..2 * n);
+        (hubs, random).prop_map(move |(hubs, random)| {
+            let mut edges: Vec<(u32, u32, i64)> = hubs.into_iter().flat_map(|(h, spokes)| spokes.into_iter().map(move |(v, w)| (h, v, w))).collect();
+            edges.extend(random);
+            Graph::new(n, edges.into_iter().filter(|e| e.0 != e.1).collect()).unwrap()
+        })
+    })
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(400))]
+
+    #[test]
+    fn hub_graphs_equal_brute_force_and_reference(small in hub_graph(14, 4), large in hub_graph(70, 6)) {
+        let (m, duals) = max_weight_matching(&small);
+        verify_optimal(&small, &m, &duals).unwrap();
+        prop_assert_eq!(m.weight, brute_force_matching(&small).unwrap().weight);
+        let (m, duals) = max_weight_matching(&large);
+        verify_optimal(&large, &m, &duals).unwrap();
+        prop_assert_eq!(m.weight, max_weight_matching_reference(&large).0.weight);
+    }
 
     #[test]
     fn blossom_equals_brute_force(graph in random_graph(14, 20)) {

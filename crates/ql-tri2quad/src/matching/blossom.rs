@@ -42,6 +42,34 @@ pub(crate) enum Mode {
     Heap,
 }
 
+/// See [`Solver::node`]. `dual`: the vertex or blossom dual as of `stamp` (see `now`);
+/// `label`: 0 free, 1 S, 2 T, bit 4 marks blossoms during `scan_blossom`; `labelend`: the
+/// endpoint through which the label was reached; `inblossom`: a vertex's top-level blossom.
+/// `blossomparent`: the enclosing blossom, NONE at top level; `tree_root`: the root vertex of
+/// the tree of a labelled top-level blossom; `tree_slot` (roots only): the slot of the tree's
+/// member list. `labelend` and `blossomparent` are stored in 32 bits ([`narrow`]).
+#[derive(Clone, Copy, Debug)]
+struct Node {
+    dual: i64,
+    stamp: i64,
+    labelend: i32,
+    blossomparent: i32,
+    inblossom: u32,
+    tree_root: u32,
+    tree_slot: u32,
+    label: u8,
+}
+
+/// The largest vertex or edge count one solve accepts: endpoints (`2m`) and blossoms (`2n`)
+/// must fit the 32-bit fields of [`Node`]. [`Graph::new`](super::Graph::new) checks it.
+pub(super) const MAX_SIZE: usize = 1 << 30;
+
+/// An endpoint, blossom or NONE stored in a 32-bit [`Node`] field (in range by [`MAX_SIZE`]).
+fn narrow(x: i64) -> i32 {
+    debug_assert!((-1..2 * MAX_SIZE as i64).contains(&x));
+    x as i32
+}
+
 struct Solver<'a> {
     n: usize,
     edges: &'a [Edge],
@@ -53,11 +81,10 @@ struct Solver<'a> {
     nb_start: Vec<u32>,
     /// `mate[v]`: the remote endpoint of v's matched edge, or NONE.
     mate: Vec<i64>,
-    /// 0 free, 1 S, 2 T; bit 4 marks blossoms during `scan_blossom`.
-    label: Vec<u8>,
-    labelend: Vec<i64>,
-    inblossom: Vec<u32>,
-    blossomparent: Vec<i64>,
+    /// The per-vertex and per-blossom state the search reads together (`0..n` vertices,
+    /// `n..2n` blossoms), one 32-byte record each so that a vertex's dual, label and blossom
+    /// come in one cache line.
+    node: Vec<Node>,
     /// Children of blossom `b` at `b − n` (grown as blossoms are first used: most graphs need
     /// few, so nothing is allocated per possible blossom).
     blossomchilds: Vec<Vec<u32>>,
@@ -66,27 +93,26 @@ struct Solver<'a> {
     bestedge: Vec<i64>,
     blossombestedges: Vec<Option<Vec<u32>>>,
     unusedblossoms: Vec<u32>,
-    dual: Vec<i64>,
     allowedge: Vec<bool>,
     queue: Vec<u32>,
+    /// Heap mode: single edges `(S-vertex, remote endpoint)` to examine, made tight by events.
+    edge_queue: Vec<(u32, u32)>,
     /// Scratch for `add_blossom`: best edge to each neighbouring S-blossom, and which were set.
     bestedgeto: Vec<i64>,
     touched: Vec<u32>,
     mode: Mode,
-    /// The root vertex of the tree of each labelled top-level blossom.
-    tree_root: Vec<u32>,
-    /// Top-level blossoms labelled in each tree: `tree_lists[tree_slot[root]]` (a slot is taken
-    /// when a tree starts and returned when it dissolves); may hold stale entries.
-    tree_slot: Vec<u32>,
+    /// Top-level blossoms labelled in each tree: `tree_lists[node[root].tree_slot]` (a slot is
+    /// taken when a tree starts and returned when it dissolves); may hold stale entries.
     tree_lists: Vec<Vec<u32>>,
     free_lists: Vec<u32>,
     scratch: Vec<u32>,
+    /// Scratch for `dissolve`: the vertices of the trees it dissolves.
+    region: Vec<u32>,
     /// Lazy duals (all modes; only `Heap` advances `now`). The search has changed duals by
     /// `now` in total; a top-level blossom's stored vertex and blossom duals are exact as of
     /// `stamp[b]`, and change since at the rate of its label (S: vertices −1, blossom +1;
     /// T: the opposite; unlabelled: 0).
     now: i64,
-    stamp: Vec<i64>,
     /// Heap mode: `(time, kind, edge or blossom)` events — 2: an S–free edge becomes tight,
     /// 3: an S–S edge becomes tight, 4: a T-blossom's dual reaches zero. Entries may be stale
     /// or early; they are checked when they reach the top.
@@ -187,13 +213,13 @@ pub(super) fn solve(n: usize, edges: &[Edge], mode: Mode) -> Solution {
     let mate = s.mate.iter().map(|&p| (p != NONE).then(|| s.endpoint[p as usize])).collect();
     let mut blossoms = Vec::new();
     for b in n..2 * n {
-        if s.blossombase[b] >= 0 && s.dual[b] > 0 {
+        if s.blossombase[b] >= 0 && s.node[b].dual > 0 {
             let mut leaves = Vec::new();
             s.leaves(b as u32, &mut leaves);
-            blossoms.push((leaves, s.dual[b]));
+            blossoms.push((leaves, s.node[b].dual));
         }
     }
-    Solution { mate, dual: s.dual[..n].to_vec(), blossoms }
+    Solution { mate, dual: s.node[..n].iter().map(|x| x.dual).collect(), blossoms }
 }
 
 impl<'a> Solver<'a> {
@@ -221,8 +247,16 @@ impl<'a> Solver<'a> {
         let max_weight = edges.iter().map(|e| e.2).max().unwrap_or(0).max(0);
         let mut blossombase: Vec<i64> = (0..n as i64).collect();
         blossombase.extend(std::iter::repeat_n(NONE, n));
-        let mut dual = vec![max_weight; n];
-        dual.extend(std::iter::repeat_n(0, n));
+        let mut node = vec![
+            Node { dual: max_weight, stamp: 0, labelend: -1, blossomparent: -1, inblossom: 0, tree_root: u32::MAX, tree_slot: u32::MAX, label: 0 };
+            2 * n
+        ];
+        for (v, x) in node[..n].iter_mut().enumerate() {
+            x.inblossom = v as u32;
+        }
+        for x in &mut node[n..] {
+            x.dual = 0;
+        }
         Self {
             n,
             edges,
@@ -230,10 +264,7 @@ impl<'a> Solver<'a> {
             neighbend,
             nb_start,
             mate: vec![NONE; n],
-            label: vec![0; 2 * n],
-            labelend: vec![NONE; 2 * n],
-            inblossom: (0..n as u32).collect(),
-            blossomparent: vec![NONE; 2 * n],
+            node,
             blossomchilds: Vec::new(),
             blossombase,
             blossomendps: Vec::new(),
@@ -242,19 +273,17 @@ impl<'a> Solver<'a> {
             // Only Restart mode keeps per-blossom best-edge lists.
             blossombestedges: if mode == Mode::Restart { vec![None; 2 * n] } else { Vec::new() },
             unusedblossoms: (n as u32..2 * n as u32).rev().collect(),
-            dual,
             allowedge: vec![false; m],
             queue: Vec::new(),
+            edge_queue: Vec::new(),
             bestedgeto: if mode == Mode::Restart { vec![NONE; 2 * n] } else { Vec::new() },
             touched: Vec::new(),
             mode,
-            tree_root: vec![u32::MAX; 2 * n],
-            tree_slot: if mode == Mode::Restart { Vec::new() } else { vec![u32::MAX; n] },
             tree_lists: Vec::new(),
             free_lists: Vec::new(),
             scratch: Vec::new(),
+            region: Vec::new(),
             now: 0,
-            stamp: vec![0; 2 * n],
             events: RadixQueue::default(),
             deadline: 0,
             queued: if mode == Mode::Heap { vec![i64::MAX; m + 2 * n] } else { Vec::new() },
@@ -300,20 +329,20 @@ impl<'a> Solver<'a> {
 
     /// The current dual of vertex `v`.
     fn vdual(&self, v: usize) -> i64 {
-        let b = self.inblossom[v] as usize;
-        self.dual[v] + Self::rate(self.label[b]) * (self.now - self.stamp[b])
+        let b = self.node[v].inblossom as usize;
+        self.node[v].dual + Self::rate(self.node[b].label) * (self.now - self.node[b].stamp)
     }
 
     /// The current dual of a top-level blossom `b`.
     fn bdual(&self, b: usize) -> i64 {
-        self.dual[b] - Self::rate(self.label[b]) * (self.now - self.stamp[b])
+        self.node[b].dual - Self::rate(self.node[b].label) * (self.now - self.node[b].stamp)
     }
 
     /// Makes the stored duals of top-level blossom `b` (and its vertices) exact at `now`.
     /// Called before its label or its place in the hierarchy changes.
     fn settle(&mut self, b: usize) {
-        let delta = (self.now - self.stamp[b]) * Self::rate(self.label[b]);
-        self.stamp[b] = self.now;
+        let delta = (self.now - self.node[b].stamp) * Self::rate(self.node[b].label);
+        self.node[b].stamp = self.now;
         if delta == 0 {
             return;
         }
@@ -321,11 +350,11 @@ impl<'a> Solver<'a> {
         leaves.clear();
         self.leaves(b as u32, &mut leaves);
         for &v in &leaves {
-            self.dual[v as usize] += delta;
+            self.node[v as usize].dual += delta;
         }
         self.scratch = leaves;
         if b >= self.n {
-            self.dual[b] -= delta;
+            self.node[b].dual -= delta;
         }
     }
 
@@ -359,19 +388,19 @@ impl<'a> Solver<'a> {
     /// Labels the top-level blossom of vertex `w` with `t` (1 = S, 2 = T), reached through
     /// endpoint `p`; a T-blossom's mate becomes S.
     fn assign_label(&mut self, w: u32, t: u8, p: i64) {
-        let b = self.inblossom[w as usize] as usize;
-        debug_assert!(self.label[w as usize] == 0 && self.label[b] == 0);
+        let b = self.node[w as usize].inblossom as usize;
+        debug_assert!(self.node[w as usize].label == 0 && self.node[b].label == 0);
         self.settle(b);
         if t == 2 && b >= self.n && self.mode == Mode::Heap {
-            self.schedule(self.now + self.dual[b], 4, b);
+            self.schedule(self.now + self.node[b].dual, 4, b);
         }
-        self.label[w as usize] = t;
-        self.label[b] = t;
-        self.labelend[w as usize] = p;
-        self.labelend[b] = p;
+        self.node[w as usize].label = t;
+        self.node[b].label = t;
+        self.node[w as usize].labelend = narrow(p);
+        self.node[b].labelend = narrow(p);
         self.clear_bestedge(w as usize);
         self.clear_bestedge(b);
-        let root = if p == NONE { w } else { self.tree_root[self.inblossom[self.endpoint[p as usize] as usize] as usize] };
+        let root = if p == NONE { w } else { self.node[self.node[self.endpoint[p as usize] as usize].inblossom as usize].tree_root };
         self.join_tree(b, root);
         if t == 1 {
             let mut queue = std::mem::take(&mut self.queue);
@@ -386,15 +415,15 @@ impl<'a> Solver<'a> {
     }
 
     fn join_tree(&mut self, b: usize, root: u32) {
-        self.tree_root[b] = root;
+        self.node[b].tree_root = root;
         if self.persistent() {
-            let mut slot = self.tree_slot[root as usize];
+            let mut slot = self.node[root as usize].tree_slot;
             if slot == u32::MAX {
                 slot = self.free_lists.pop().unwrap_or_else(|| {
                     self.tree_lists.push(Vec::new());
                     self.tree_lists.len() as u32 - 1
                 });
-                self.tree_slot[root as usize] = slot;
+                self.node[root as usize].tree_slot = slot;
             }
             self.tree_lists[slot as usize].push(b as u32);
         }
@@ -407,28 +436,28 @@ impl<'a> Solver<'a> {
         let mut base = NONE;
         let (mut v, mut w) = (v as i64, w as i64);
         while v != NONE || w != NONE {
-            let mut b = self.inblossom[v as usize] as usize;
-            if self.label[b] & 4 != 0 {
+            let mut b = self.node[v as usize].inblossom as usize;
+            if self.node[b].label & 4 != 0 {
                 base = self.blossombase[b];
                 break;
             }
-            debug_assert_eq!(self.label[b], 1);
+            debug_assert_eq!(self.node[b].label, 1);
             path.push(b);
-            self.label[b] = 5;
-            if self.labelend[b] == NONE {
+            self.node[b].label = 5;
+            if i64::from(self.node[b].labelend) == NONE {
                 v = NONE;
             } else {
-                v = i64::from(self.endpoint[self.labelend[b] as usize]);
-                b = self.inblossom[v as usize] as usize;
-                debug_assert_eq!(self.label[b], 2);
-                v = i64::from(self.endpoint[self.labelend[b] as usize]);
+                v = i64::from(self.endpoint[i64::from(self.node[b].labelend) as usize]);
+                b = self.node[v as usize].inblossom as usize;
+                debug_assert_eq!(self.node[b].label, 2);
+                v = i64::from(self.endpoint[i64::from(self.node[b].labelend) as usize]);
             }
             if w != NONE {
                 std::mem::swap(&mut v, &mut w);
             }
         }
         for b in path {
-            self.label[b] = 1;
+            self.node[b].label = 1;
         }
         base
     }
@@ -436,48 +465,48 @@ impl<'a> Solver<'a> {
     /// Shrinks the cycle closed by edge `k` through `base` into a new S-blossom.
     fn add_blossom(&mut self, base: u32, k: usize) {
         let (v, w, _) = self.edges[k];
-        let bb = self.inblossom[base as usize];
-        let mut bv = self.inblossom[v as usize];
-        let mut bw = self.inblossom[w as usize];
+        let bb = self.node[base as usize].inblossom;
+        let mut bv = self.node[v as usize].inblossom;
+        let mut bw = self.node[w as usize].inblossom;
         let b = self.unusedblossoms.pop().expect("at most n blossoms exist at once") as usize;
         if b - self.n >= self.blossomchilds.len() {
             self.blossomchilds.resize_with(b - self.n + 1, Vec::new);
             self.blossomendps.resize_with(b - self.n + 1, Vec::new);
         }
         self.blossombase[b] = i64::from(base);
-        self.blossomparent[b] = NONE;
-        self.blossomparent[bb as usize] = b as i64;
+        self.node[b].blossomparent = narrow(NONE);
+        self.node[bb as usize].blossomparent = narrow(b as i64);
         let mut path: Vec<u32> = Vec::new();
         let mut endps: Vec<u32> = Vec::new();
         while bv != bb {
-            self.blossomparent[bv as usize] = b as i64;
+            self.node[bv as usize].blossomparent = narrow(b as i64);
             path.push(bv);
-            let le = self.labelend[bv as usize];
+            let le = i64::from(self.node[bv as usize].labelend);
             endps.push(le as u32);
             let vv = self.endpoint[le as usize];
-            bv = self.inblossom[vv as usize];
+            bv = self.node[vv as usize].inblossom;
         }
         path.push(bb);
         path.reverse();
         endps.reverse();
         endps.push(2 * k as u32);
         while bw != bb {
-            self.blossomparent[bw as usize] = b as i64;
+            self.node[bw as usize].blossomparent = narrow(b as i64);
             path.push(bw);
-            let le = self.labelend[bw as usize];
+            let le = i64::from(self.node[bw as usize].labelend);
             endps.push((le ^ 1) as u32);
             let ww = self.endpoint[le as usize];
-            bw = self.inblossom[ww as usize];
+            bw = self.node[ww as usize].inblossom;
         }
-        debug_assert_eq!(self.label[bb as usize], 1);
+        debug_assert_eq!(self.node[bb as usize].label, 1);
         for &c in &path {
             self.settle(c as usize);
         }
-        self.stamp[b] = self.now;
-        self.label[b] = 1;
-        self.labelend[b] = self.labelend[bb as usize];
-        self.dual[b] = 0;
-        let root = self.tree_root[bb as usize];
+        self.node[b].stamp = self.now;
+        self.node[b].label = 1;
+        self.node[b].labelend = narrow(i64::from(self.node[bb as usize].labelend));
+        self.node[b].dual = 0;
+        let root = self.node[bb as usize].tree_root;
         self.join_tree(b, root);
         let leaves = {
             let mut out = Vec::new();
@@ -487,18 +516,18 @@ impl<'a> Solver<'a> {
             out
         };
         for &leaf in &leaves {
-            if self.label[self.inblossom[leaf as usize] as usize] == 2 {
+            if self.node[self.node[leaf as usize].inblossom as usize].label == 2 {
                 // A former T-vertex is now inside an S-blossom: scan its edges.
                 self.queue.push(leaf);
             }
-            self.inblossom[leaf as usize] = b as u32;
+            self.node[leaf as usize].inblossom = b as u32;
         }
         if self.mode == Mode::Heap {
             // No best-edge bookkeeping: the event heap holds the candidate edges.
             for &child in &path {
                 self.clear_bestedge(child as usize);
-                self.label[child as usize] = 0;
-                self.labelend[child as usize] = NONE;
+                self.node[child as usize].label = 0;
+                self.node[child as usize].labelend = narrow(NONE);
             }
             self.blossomchilds[b - self.n] = path;
             self.blossomendps[b - self.n] = endps;
@@ -518,9 +547,9 @@ impl<'a> Solver<'a> {
                 for k in list {
                     // The end of edge k outside the new blossom (if either is).
                     let (i, j, _) = self.edges[k as usize];
-                    let outside = if self.inblossom[j as usize] as usize == b { i } else { j };
-                    let bj = self.inblossom[outside as usize] as usize;
-                    if bj != b && self.label[bj] == 1 {
+                    let outside = if self.node[j as usize].inblossom as usize == b { i } else { j };
+                    let bj = self.node[outside as usize].inblossom as usize;
+                    if bj != b && self.node[bj].label == 1 {
                         let cur = self.bestedgeto[bj];
                         if cur == NONE {
                             self.touched.push(bj as u32);
@@ -535,8 +564,8 @@ impl<'a> Solver<'a> {
             // A child's own label is meaningless inside the blossom, and must read as 0 should
             // the blossom be expanded as a T-blossom later (in Restart mode the stage reset
             // guarantees that; in Heap mode a blossom can be relabelled within one stage).
-            self.label[child as usize] = 0;
-            self.labelend[child as usize] = NONE;
+            self.node[child as usize].label = 0;
+            self.node[child as usize].labelend = narrow(NONE);
         }
         let mut best_list = Vec::with_capacity(self.touched.len());
         let touched = std::mem::take(&mut self.touched);
@@ -567,25 +596,25 @@ impl<'a> Solver<'a> {
         let childs = self.blossomchilds[b - self.n].clone();
         for &s in &childs {
             let s = s as usize;
-            self.blossomparent[s] = NONE;
-            self.stamp[s] = self.now;
+            self.node[s].blossomparent = narrow(NONE);
+            self.node[s].stamp = self.now;
             if s < self.n {
-                self.inblossom[s] = s as u32;
-            } else if endstage && self.dual[s] == 0 {
+                self.node[s].inblossom = s as u32;
+            } else if endstage && self.node[s].dual == 0 {
                 self.expand_blossom(s, endstage);
             } else {
                 for leaf in self.leaves_vec(s as u32) {
-                    self.inblossom[leaf as usize] = s as u32;
+                    self.node[leaf as usize].inblossom = s as u32;
                 }
             }
         }
-        if !endstage && self.label[b] == 2 {
+        if !endstage && self.node[b].label == 2 {
             let len = childs.len() as i64;
             let at = |j: i64| childs[j.rem_euclid(len) as usize];
             let endps = self.blossomendps[b - self.n].clone();
             let endp_at = |j: i64| endps[j.rem_euclid(len) as usize];
-            let entry_vertex = self.endpoint[(self.labelend[b] ^ 1) as usize];
-            let entrychild = self.inblossom[entry_vertex as usize];
+            let entry_vertex = self.endpoint[(i64::from(self.node[b].labelend) ^ 1) as usize];
+            let entrychild = self.node[entry_vertex as usize].inblossom;
             let mut j = childs.iter().position(|&c| c == entrychild).expect("the entry child is a child") as i64;
             let (jstep, endptrick): (i64, i64) = if j & 1 != 0 {
                 j -= len;
@@ -593,13 +622,13 @@ impl<'a> Solver<'a> {
             } else {
                 (-1, 1)
             };
-            let mut p = self.labelend[b];
+            let mut p = i64::from(self.node[b].labelend);
             while j != 0 {
                 let v1 = self.endpoint[(p ^ 1) as usize];
-                self.label[v1 as usize] = 0;
+                self.node[v1 as usize].label = 0;
                 let q = i64::from(endp_at(j - endptrick)) ^ endptrick ^ 1;
                 let v2 = self.endpoint[q as usize];
-                self.label[v2 as usize] = 0;
+                self.node[v2 as usize].label = 0;
                 self.assign_label(v1, 2, p);
                 self.allowedge[(endp_at(j - endptrick) / 2) as usize] = true;
                 j += jstep;
@@ -609,32 +638,32 @@ impl<'a> Solver<'a> {
             }
             let bv = at(j) as usize;
             let v = self.endpoint[(p ^ 1) as usize] as usize;
-            self.label[v] = 2;
-            self.label[bv] = 2;
-            self.labelend[v] = p;
-            self.labelend[bv] = p;
+            self.node[v].label = 2;
+            self.node[bv].label = 2;
+            self.node[v].labelend = narrow(p);
+            self.node[bv].labelend = narrow(p);
             self.clear_bestedge(bv);
             if bv >= self.n && self.mode == Mode::Heap {
-                self.schedule(self.now + self.dual[bv], 4, bv);
+                self.schedule(self.now + self.node[bv].dual, 4, bv);
             }
-            let root = self.tree_root[b];
+            let root = self.node[b].tree_root;
             self.join_tree(bv, root);
             j += jstep;
             while at(j) != entrychild {
                 let bv = at(j);
-                if self.label[bv as usize] == 1 {
+                if self.node[bv as usize].label == 1 {
                     j += jstep;
                     continue;
                 }
-                let labelled = self.leaves_vec(bv).into_iter().find(|&v| self.label[v as usize] != 0);
+                let labelled = self.leaves_vec(bv).into_iter().find(|&v| self.node[v as usize].label != 0);
                 if let Some(v) = labelled {
-                    debug_assert_eq!(self.label[v as usize], 2);
-                    debug_assert_eq!(self.inblossom[v as usize], bv);
-                    self.label[v as usize] = 0;
+                    debug_assert_eq!(self.node[v as usize].label, 2);
+                    debug_assert_eq!(self.node[v as usize].inblossom, bv);
+                    self.node[v as usize].label = 0;
                     let base = self.blossombase[bv as usize] as usize;
                     let partner = self.endpoint[self.mate[base] as usize];
-                    self.label[partner as usize] = 0;
-                    let le = self.labelend[v as usize];
+                    self.node[partner as usize].label = 0;
+                    let le = i64::from(self.node[v as usize].labelend);
                     self.assign_label(v, 2, le);
                 }
                 j += jstep;
@@ -643,14 +672,14 @@ impl<'a> Solver<'a> {
                 // Children left unlabelled need the S–free events of their vertices (their S
                 // neighbours will not rescan them).
                 for &c in &childs {
-                    if self.label[c as usize] != 0 {
+                    if self.node[c as usize].label != 0 {
                         continue;
                     }
                     for v in self.leaves_vec(c) {
                         for idx in self.nbrange(v as usize) {
                             let p = self.neighbend[idx];
                             let u = self.endpoint[p as usize] as usize;
-                            if self.label[self.inblossom[u] as usize] == 1 {
+                            if self.node[self.node[u].inblossom as usize].label == 1 {
                                 let k = (p / 2) as usize;
                                 let t = self.now + self.slack(k);
                                 self.schedule(t, 2, k);
@@ -660,8 +689,8 @@ impl<'a> Solver<'a> {
                 }
             }
         }
-        self.label[b] = 0;
-        self.labelend[b] = NONE;
+        self.node[b].label = 0;
+        self.node[b].labelend = narrow(NONE);
         self.blossomchilds[b - self.n].clear();
         self.blossomendps[b - self.n].clear();
         self.blossombase[b] = NONE;
@@ -676,8 +705,8 @@ impl<'a> Solver<'a> {
     /// blossom `b`, and makes `v`'s child the new base.
     fn augment_blossom(&mut self, b: usize, v: u32) {
         let mut t = v as usize;
-        while self.blossomparent[t] != b as i64 {
-            t = self.blossomparent[t] as usize;
+        while i64::from(self.node[t].blossomparent) != b as i64 {
+            t = i64::from(self.node[t].blossomparent) as usize;
         }
         if t >= self.n {
             self.augment_blossom(t, v);
@@ -718,19 +747,19 @@ impl<'a> Solver<'a> {
         for (s0, p0) in [(v, 2 * k as i64 + 1), (w, 2 * k as i64)] {
             let (mut s, mut p) = (s0, p0);
             loop {
-                let bs = self.inblossom[s as usize] as usize;
-                debug_assert_eq!(self.label[bs], 1);
+                let bs = self.node[s as usize].inblossom as usize;
+                debug_assert_eq!(self.node[bs].label, 1);
                 if bs >= self.n {
                     self.augment_blossom(bs, s);
                 }
                 self.mate[s as usize] = p;
-                if self.labelend[bs] == NONE {
+                if i64::from(self.node[bs].labelend) == NONE {
                     break;
                 }
-                let t = self.endpoint[self.labelend[bs] as usize];
-                let bt = self.inblossom[t as usize] as usize;
-                debug_assert_eq!(self.label[bt], 2);
-                let le = self.labelend[bt];
+                let t = self.endpoint[i64::from(self.node[bs].labelend) as usize];
+                let bt = self.node[t as usize].inblossom as usize;
+                debug_assert_eq!(self.node[bt].label, 2);
+                let le = i64::from(self.node[bt].labelend);
                 s = self.endpoint[le as usize];
                 let j = self.endpoint[(le ^ 1) as usize];
                 if bt >= self.n {
@@ -744,10 +773,10 @@ impl<'a> Solver<'a> {
 
     /// Clears the label, tree and best-edge state of a top-level blossom (or vertex).
     fn unlabel(&mut self, b: usize) {
-        self.label[b] = 0;
-        self.labelend[b] = NONE;
+        self.node[b].label = 0;
+        self.node[b].labelend = narrow(NONE);
         self.clear_bestedge(b);
-        self.tree_root[b] = u32::MAX;
+        self.node[b].tree_root = u32::MAX;
         if let Some(list) = self.blossombestedges.get_mut(b) {
             *list = None;
         }
@@ -757,32 +786,33 @@ impl<'a> Solver<'a> {
     /// are all matched now), expands their S-blossoms whose dual is zero, forgets the tightness
     /// cache around them, and rescans the S-vertices next to them.
     fn dissolve(&mut self, roots: [u32; 2]) {
-        let mut region: Vec<u32> = Vec::new();
+        let mut region = std::mem::take(&mut self.region);
+        region.clear();
         for root in roots {
-            let slot = std::mem::replace(&mut self.tree_slot[root as usize], u32::MAX);
+            let slot = std::mem::replace(&mut self.node[root as usize].tree_slot, u32::MAX);
             if slot == u32::MAX {
                 continue;
             }
             let members = std::mem::take(&mut self.tree_lists[slot as usize]);
             for &b in &members {
                 let bu = b as usize;
-                let top = self.blossomparent[bu] == NONE && (bu < self.n || self.blossombase[bu] >= 0);
-                if !top || self.label[bu] == 0 || self.tree_root[bu] != root {
+                let top = i64::from(self.node[bu].blossomparent) == NONE && (bu < self.n || self.blossombase[bu] >= 0);
+                if !top || self.node[bu].label == 0 || self.node[bu].tree_root != root {
                     continue;
                 }
-                let was_s = self.label[bu] == 1;
+                let was_s = self.node[bu].label == 1;
                 self.settle(bu);
-                let leaves = self.leaves_vec(b);
-                for &v in &leaves {
-                    self.label[v as usize] = 0;
-                    self.labelend[v as usize] = NONE;
+                let first = region.len();
+                self.leaves(b, &mut region);
+                for &v in &region[first..] {
+                    self.node[v as usize].label = 0;
+                    self.node[v as usize].labelend = narrow(NONE);
                     self.clear_bestedge(v as usize);
                 }
                 self.unlabel(bu);
-                if bu >= self.n && was_s && self.dual[bu] == 0 {
+                if bu >= self.n && was_s && self.node[bu].dual == 0 {
                     self.expand_blossom(bu, true);
                 }
-                region.extend(leaves);
             }
             let mut members = members;
             members.clear();
@@ -791,26 +821,36 @@ impl<'a> Solver<'a> {
         }
         // Expansion made child blossoms top-level; their labels are from before they merged.
         for &v in &region {
-            self.unlabel(self.inblossom[v as usize] as usize);
+            self.unlabel(self.node[v as usize].inblossom as usize);
         }
         for &v in &region {
             for idx in self.nbrange(v as usize) {
                 let p = self.neighbend[idx];
                 self.allowedge[(p / 2) as usize] = false;
                 let w = self.endpoint[p as usize] as usize;
-                let bw = self.inblossom[w] as usize;
+                let bw = self.node[w].inblossom as usize;
                 // A vertex label inside a surviving T-blossom that was justified by an edge from
                 // the dissolved region is void now.
-                let le = self.labelend[w];
-                if self.label[w] == 2 && le != NONE && self.endpoint[le as usize] == v && self.labelend[bw] != le {
-                    self.label[w] = 0;
-                    self.labelend[w] = NONE;
+                let le = i64::from(self.node[w].labelend);
+                if self.node[w].label == 2 && le != NONE && self.endpoint[le as usize] == v && i64::from(self.node[bw].labelend) != le {
+                    self.node[w].label = 0;
+                    self.node[w].labelend = narrow(NONE);
                 }
-                if self.label[bw] == 1 {
-                    self.queue.push(w as u32);
+                if self.node[bw].label == 1 {
+                    // An S-vertex next to the region: its edge to `v` is an S–free edge now.
+                    // Only that edge changed, so it is scheduled here rather than by a rescan
+                    // of all of `w`'s edges; a tight one is left to the scan (which labels `v`).
+                    let k = (p / 2) as usize;
+                    let slack = self.slack(k);
+                    if slack <= 0 {
+                        self.queue.push(w as u32);
+                    } else {
+                        self.schedule(self.now + slack, 2, k);
+                    }
                 }
             }
         }
+        self.region = region;
     }
 
     /// Runs the opening of the algorithm in O(m log m) with an event heap instead of one O(n)
@@ -825,7 +865,7 @@ impl<'a> Solver<'a> {
     fn greedy_opening(&mut self) {
         use std::cmp::Reverse;
         use std::collections::BinaryHeap;
-        let w_max = self.dual[0];
+        let w_max = self.node[0].dual;
         // Events `(key, 0 = S–S edge | 1 = S–matched edge, edge index)` in increasing order:
         // the S–S keys are fixed, so they come from one sorted array; S–matched events arise as
         // edges are matched and go through a heap. The two streams merge by the same tuple order
@@ -863,8 +903,8 @@ impl<'a> Solver<'a> {
             now = key;
             self.mate[u as usize] = 2 * i64::from(k) + 1;
             self.mate[v as usize] = 2 * i64::from(k);
-            self.dual[u as usize] = w;
-            self.dual[v as usize] = w;
+            self.node[u as usize].dual = w;
+            self.node[v as usize].dual = w;
             for end in [u, v] {
                 for idx in self.nbrange(end as usize) {
                     let p = self.neighbend[idx];
@@ -878,7 +918,7 @@ impl<'a> Solver<'a> {
         }
         for v in 0..self.n {
             if self.mate[v] == NONE {
-                self.dual[v] = w_max - now;
+                self.node[v].dual = w_max - now;
             }
         }
     }
@@ -888,12 +928,12 @@ impl<'a> Solver<'a> {
     /// its edge or blossom, after applying it.
     fn dual_step_full(&mut self) -> (u8, i64, i64) {
         let n = self.n;
-        let mut delta = self.dual[..n].iter().copied().min().unwrap_or(0);
+        let mut delta = self.node[..n].iter().map(|x| x.dual).min().unwrap_or(0);
         let mut delta_type = 1;
         let mut delta_edge = NONE;
         let mut delta_blossom = NONE;
         for v in 0..n {
-            if self.label[self.inblossom[v] as usize] == 0 && self.bestedge[v] != NONE {
+            if self.node[self.node[v].inblossom as usize].label == 0 && self.bestedge[v] != NONE {
                 let d = self.slack(self.bestedge[v] as usize);
                 if d < delta {
                     delta = d;
@@ -903,7 +943,7 @@ impl<'a> Solver<'a> {
             }
         }
         for b in 0..2 * n {
-            if self.blossomparent[b] == NONE && self.label[b] == 1 && self.bestedge[b] != NONE {
+            if i64::from(self.node[b].blossomparent) == NONE && self.node[b].label == 1 && self.bestedge[b] != NONE {
                 let kslack = self.slack(self.bestedge[b] as usize);
                 debug_assert_eq!(kslack % 2, 0, "S–S slack is even with integer weights");
                 let d = kslack / 2;
@@ -915,24 +955,24 @@ impl<'a> Solver<'a> {
             }
         }
         for b in n..2 * n {
-            if self.blossombase[b] >= 0 && self.blossomparent[b] == NONE && self.label[b] == 2 && self.dual[b] < delta {
-                delta = self.dual[b];
+            if self.blossombase[b] >= 0 && i64::from(self.node[b].blossomparent) == NONE && self.node[b].label == 2 && self.node[b].dual < delta {
+                delta = self.node[b].dual;
                 delta_type = 4;
                 delta_blossom = b as i64;
             }
         }
         for v in 0..n {
-            match self.label[self.inblossom[v] as usize] {
-                1 => self.dual[v] -= delta,
-                2 => self.dual[v] += delta,
+            match self.node[self.node[v].inblossom as usize].label {
+                1 => self.node[v].dual -= delta,
+                2 => self.node[v].dual += delta,
                 _ => {}
             }
         }
         for b in n..2 * n {
-            if self.blossombase[b] >= 0 && self.blossomparent[b] == NONE {
-                match self.label[b] {
-                    1 => self.dual[b] += delta,
-                    2 => self.dual[b] -= delta,
+            if self.blossombase[b] >= 0 && i64::from(self.node[b].blossomparent) == NONE {
+                match self.node[b].label {
+                    1 => self.node[b].dual += delta,
+                    2 => self.node[b].dual -= delta,
                     _ => {}
                 }
             }
@@ -964,8 +1004,8 @@ impl<'a> Solver<'a> {
                         continue;
                     }
                     let (i, j, _) = self.edges[id];
-                    let (bi, bj) = (self.inblossom[i as usize] as usize, self.inblossom[j as usize] as usize);
-                    let (li, lj) = (self.label[bi] & 3, self.label[bj] & 3);
+                    let (bi, bj) = (self.node[i as usize].inblossom as usize, self.node[j as usize].inblossom as usize);
+                    let (li, lj) = (self.node[bi].label & 3, self.node[bj].label & 3);
                     if bi == bj {
                         continue;
                     }
@@ -977,7 +1017,7 @@ impl<'a> Solver<'a> {
                     }
                 }
                 _ => {
-                    let live = self.blossomparent[id] == NONE && self.blossombase[id] >= 0 && self.label[id] == 2;
+                    let live = i64::from(self.node[id].blossomparent) == NONE && self.blossombase[id] >= 0 && self.node[id].label == 2;
                     if !live {
                         continue;
                     }
@@ -1000,6 +1040,66 @@ impl<'a> Solver<'a> {
         (1, NONE, NONE)
     }
 
+    /// Examines edge `p / 2` from S-vertex `v` (`p` its remote endpoint): grows the tree, forms
+    /// a blossom or augments if the edge is tight, else records when it will be (Heap mode) or
+    /// keeps it as a best edge (Restart mode). Returns whether it augmented (in Heap mode the
+    /// two trees are dissolved already; either way `v` is no longer S then).
+    fn scan_edge(&mut self, v: u32, p: u32) -> bool {
+        let k = (p / 2) as usize;
+        let w = self.endpoint[p as usize];
+        if self.node[v as usize].inblossom == self.node[w as usize].inblossom {
+            return false;
+        }
+        let mut kslack = 0;
+        if !self.allowedge[k] {
+            kslack = self.slack(k);
+            if kslack <= 0 {
+                self.allowedge[k] = true;
+            }
+        }
+        let bw = self.node[w as usize].inblossom as usize;
+        if self.allowedge[k] {
+            if self.node[bw].label == 0 {
+                self.assign_label(w, 2, i64::from(p ^ 1));
+            } else if self.node[bw].label == 1 {
+                let base = self.scan_blossom(v, w);
+                if base >= 0 {
+                    self.add_blossom(base as u32, k);
+                } else {
+                    let roots = [
+                        self.node[self.node[v as usize].inblossom as usize].tree_root,
+                        self.node[self.node[w as usize].inblossom as usize].tree_root,
+                    ];
+                    self.augment_matching(k);
+                    if self.persistent() {
+                        self.dissolve(roots);
+                    }
+                    return true;
+                }
+            } else if self.node[w as usize].label == 0 {
+                debug_assert_eq!(self.node[bw].label, 2);
+                self.node[w as usize].label = 2;
+                self.node[w as usize].labelend = narrow(i64::from(p ^ 1));
+            }
+        } else if self.mode == Mode::Heap {
+            match self.node[bw].label {
+                1 => self.schedule(self.now + kslack / 2, 3, k),
+                0 => self.schedule(self.now + kslack, 2, k),
+                _ => {}
+            }
+        } else if self.node[bw].label == 1 {
+            let b = self.node[v as usize].inblossom as usize;
+            if self.bestedge[b] == NONE || kslack < self.slack(self.bestedge[b] as usize) {
+                self.bestedge[b] = k as i64;
+            }
+        } else if self.node[w as usize].label == 0
+            && (self.bestedge[w as usize] == NONE || kslack < self.slack(self.bestedge[w as usize] as usize))
+        {
+            self.bestedge[w as usize] = k as i64;
+        }
+        false
+    }
+
     fn run(&mut self) {
         let n = self.n;
         if self.persistent() {
@@ -1007,7 +1107,9 @@ impl<'a> Solver<'a> {
         }
         loop {
             // A new stage: every free vertex is the S-root of its own tree.
-            self.label.fill(0);
+            for x in &mut self.node {
+                x.label = 0;
+            }
             self.bestedge.fill(NONE);
             for b in n..2 * n {
                 if let Some(list) = self.blossombestedges.get_mut(b) {
@@ -1016,8 +1118,9 @@ impl<'a> Solver<'a> {
             }
             self.allowedge.fill(false);
             self.queue.clear();
+            self.edge_queue.clear();
             for v in 0..n {
-                if self.mate[v] == NONE && self.label[self.inblossom[v] as usize] == 0 {
+                if self.mate[v] == NONE && self.node[self.node[v].inblossom as usize].label == 0 {
                     self.assign_label(v as u32, 1, NONE);
                 }
             }
@@ -1028,63 +1131,28 @@ impl<'a> Solver<'a> {
             }
             let mut augmented = false;
             loop {
-                while let Some(v) = self.queue.pop() {
+                loop {
+                    // Single edges made tight by an event go first; then whole vertices. A vertex
+                    // of high degree is rescanned only when it is (re)labelled, not once per
+                    // event on one of its edges.
+                    if let Some((v, p)) = self.edge_queue.pop() {
+                        if self.node[self.node[v as usize].inblossom as usize].label == 1 && self.scan_edge(v, p) {
+                            augmented = !self.persistent();
+                        }
+                        if augmented {
+                            break;
+                        }
+                        continue;
+                    }
+                    let Some(v) = self.queue.pop() else { break };
                     // After a dissolution the queue may hold vertices that are no longer S.
-                    if self.label[self.inblossom[v as usize] as usize] != 1 {
+                    if self.node[self.node[v as usize].inblossom as usize].label != 1 {
                         continue;
                     }
                     for idx in self.nbrange(v as usize) {
-                        let p = self.neighbend[idx];
-                        let k = (p / 2) as usize;
-                        let w = self.endpoint[p as usize];
-                        if self.inblossom[v as usize] == self.inblossom[w as usize] {
-                            continue;
-                        }
-                        let mut kslack = 0;
-                        if !self.allowedge[k] {
-                            kslack = self.slack(k);
-                            if kslack <= 0 {
-                                self.allowedge[k] = true;
-                            }
-                        }
-                        let bw = self.inblossom[w as usize] as usize;
-                        if self.allowedge[k] {
-                            if self.label[bw] == 0 {
-                                self.assign_label(w, 2, i64::from(p ^ 1));
-                            } else if self.label[bw] == 1 {
-                                let base = self.scan_blossom(v, w);
-                                if base >= 0 {
-                                    self.add_blossom(base as u32, k);
-                                } else {
-                                    let roots = [self.tree_root[self.inblossom[v as usize] as usize], self.tree_root[self.inblossom[w as usize] as usize]];
-                                    self.augment_matching(k);
-                                    augmented = true;
-                                    if self.persistent() {
-                                        self.dissolve(roots);
-                                        augmented = false;
-                                    }
-                                    break;
-                                }
-                            } else if self.label[w as usize] == 0 {
-                                debug_assert_eq!(self.label[bw], 2);
-                                self.label[w as usize] = 2;
-                                self.labelend[w as usize] = i64::from(p ^ 1);
-                            }
-                        } else if self.mode == Mode::Heap {
-                            match self.label[bw] {
-                                1 => self.schedule(self.now + kslack / 2, 3, k),
-                                0 => self.schedule(self.now + kslack, 2, k),
-                                _ => {}
-                            }
-                        } else if self.label[bw] == 1 {
-                            let b = self.inblossom[v as usize] as usize;
-                            if self.bestedge[b] == NONE || kslack < self.slack(self.bestedge[b] as usize) {
-                                self.bestedge[b] = k as i64;
-                            }
-                        } else if self.label[w as usize] == 0
-                            && (self.bestedge[w as usize] == NONE || kslack < self.slack(self.bestedge[w as usize] as usize))
-                        {
-                            self.bestedge[w as usize] = k as i64;
+                        if self.scan_edge(v, self.neighbend[idx]) {
+                            augmented = !self.persistent();
+                            break;
                         }
                     }
                     if augmented {
@@ -1101,19 +1169,16 @@ impl<'a> Solver<'a> {
                 };
                 match delta_type {
                     1 => break,
-                    2 => {
+                    2 | 3 => {
                         let k = delta_edge as usize;
                         self.allowedge[k] = true;
-                        let (mut i, j, _) = self.edges[k];
-                        if self.label[self.inblossom[i as usize] as usize] == 0 {
-                            i = j;
+                        // The S end (for an S–S edge, either).
+                        let (i, j, _) = self.edges[k];
+                        let (v, p) = if self.node[self.node[i as usize].inblossom as usize].label == 1 { (i, 2 * k + 1) } else { (j, 2 * k) };
+                        match self.mode {
+                            Mode::Heap => self.edge_queue.push((v, p as u32)),
+                            Mode::Restart => self.queue.push(v),
                         }
-                        self.queue.push(i);
-                    }
-                    3 => {
-                        let k = delta_edge as usize;
-                        self.allowedge[k] = true;
-                        self.queue.push(self.edges[k].0);
                     }
                     _ => self.expand_blossom(delta_blossom as usize, false),
                 }
@@ -1121,7 +1186,7 @@ impl<'a> Solver<'a> {
             if !augmented {
                 // The duals are final: make every stored value exact.
                 for b in 0..2 * n {
-                    if self.blossomparent[b] == NONE && (b < n || self.blossombase[b] >= 0) {
+                    if i64::from(self.node[b].blossomparent) == NONE && (b < n || self.blossombase[b] >= 0) {
                         self.settle(b);
                     }
                 }
@@ -1129,7 +1194,7 @@ impl<'a> Solver<'a> {
             }
             // End of stage: expand S-blossoms whose dual reached zero.
             for b in n..2 * n {
-                if self.blossomparent[b] == NONE && self.blossombase[b] >= 0 && self.label[b] == 1 && self.dual[b] == 0 {
+                if i64::from(self.node[b].blossomparent) == NONE && self.blossombase[b] >= 0 && self.node[b].label == 1 && self.node[b].dual == 0 {
                     self.expand_blossom(b, true);
                 }
             }

@@ -36,9 +36,15 @@ impl Graph {
     /// A graph on `n_vertices` vertices.
     ///
     /// # Errors
-    /// [`Tri2QuadError::Graph`] for an endpoint out of range, a self-loop, or a weight whose
-    /// magnitude exceeds 2^52 (duals must stay exact in `i64`).
+    /// [`Tri2QuadError::Graph`] for more than 2^30 vertices or edges, an endpoint out of range,
+    /// a self-loop, or a weight whose magnitude exceeds 2^52 (duals must stay exact in `i64`).
     pub fn new(n_vertices: usize, edges: Vec<(u32, u32, i64)>) -> Result<Self, Tri2QuadError> {
+        if n_vertices > blossom::MAX_SIZE || edges.len() > blossom::MAX_SIZE {
+            return Err(Tri2QuadError::Graph(format!(
+                "{n_vertices} vertices and {} edges: the solver takes at most 2^30 of each",
+                edges.len()
+            )));
+        }
         for (k, &(u, v, w)) in edges.iter().enumerate() {
             if u as usize >= n_vertices || v as usize >= n_vertices {
                 return Err(Tri2QuadError::Graph(format!("edge {k}: ({u}, {v}) has an endpoint out of range ({n_vertices} vertices)")));
