@@ -70,10 +70,20 @@ fn narrow(x: i64) -> i32 {
     x as i32
 }
 
-struct Solver<'a> {
+/// An edge as the solver keeps it: endpoints `2k` and `2k + 1` are `ends[0]` and `ends[1]`;
+/// `queued`: the key of the edge's one live event (Heap mode), `i64::MAX` without one;
+/// `allowed`: known to be tight. One record per edge, so an event touches one cache line.
+#[derive(Clone, Copy, Debug)]
+struct EdgeRec {
+    ends: [u32; 2],
+    weight: i64,
+    queued: i64,
+    allowed: bool,
+}
+
+struct Solver {
     n: usize,
-    edges: &'a [Edge],
-    endpoint: Vec<u32>,
+    edge: Vec<EdgeRec>,
     /// For each vertex, the remote endpoints of its edges.
     neighbend: Vec<u32>,
     /// `neighbend[nb_start[v]..nb_start[v + 1]]` are the remote endpoints of `v`'s edges, in
@@ -93,7 +103,6 @@ struct Solver<'a> {
     bestedge: Vec<i64>,
     blossombestedges: Vec<Option<Vec<u32>>>,
     unusedblossoms: Vec<u32>,
-    allowedge: Vec<bool>,
     queue: Vec<u32>,
     /// Heap mode: single edges `(S-vertex, remote endpoint)` to examine, made tight by events.
     edge_queue: Vec<(u32, u32)>,
@@ -119,9 +128,10 @@ struct Solver<'a> {
     events: RadixQueue,
     /// Heap mode: the time at which the free vertices' dual (the smallest) reaches zero.
     deadline: i64,
-    /// Heap mode: the key of the one live heap entry of each edge (`0..m`) and blossom
-    /// (`m + b`), `i64::MAX` without one. A later push with a smaller key supersedes it.
-    queued: Vec<i64>,
+    /// Heap mode: the key of the one live heap entry of each blossom (at `b − n`, grown with
+    /// the blossoms; edges keep theirs in [`EdgeRec`]), `i64::MAX` without one. A later push
+    /// with a smaller key supersedes it.
+    bqueued: Vec<i64>,
 }
 
 /// A monotone priority queue (a radix heap, Ahuja, Mehlhorn, Orlin and Tarjan 1990) of
@@ -210,7 +220,7 @@ pub(super) fn solve(n: usize, edges: &[Edge], mode: Mode) -> Solution {
     let mut s = Solver::new(n, edges, mode);
     s.run();
 
-    let mate = s.mate.iter().map(|&p| (p != NONE).then(|| s.endpoint[p as usize])).collect();
+    let mate = s.mate.iter().map(|&p| (p != NONE).then(|| s.endpoint(p as usize))).collect();
     let mut blossoms = Vec::new();
     for b in n..2 * n {
         if s.blossombase[b] >= 0 && s.node[b].dual > 0 {
@@ -222,14 +232,12 @@ pub(super) fn solve(n: usize, edges: &[Edge], mode: Mode) -> Solution {
     Solution { mate, dual: s.node[..n].iter().map(|x| x.dual).collect(), blossoms }
 }
 
-impl<'a> Solver<'a> {
-    fn new(n: usize, edges: &'a [Edge], mode: Mode) -> Self {
+impl Solver {
+    fn new(n: usize, edges: &[Edge], mode: Mode) -> Self {
         let m = edges.len();
-        let mut endpoint = Vec::with_capacity(2 * m);
+        let edge: Vec<EdgeRec> = edges.iter().map(|&(i, j, weight)| EdgeRec { ends: [i, j], weight, queued: i64::MAX, allowed: false }).collect();
         let mut nb_start = vec![0u32; n + 1];
         for &(i, j, _) in edges {
-            endpoint.push(i);
-            endpoint.push(j);
             nb_start[i as usize + 1] += 1;
             nb_start[j as usize + 1] += 1;
         }
@@ -259,8 +267,7 @@ impl<'a> Solver<'a> {
         }
         Self {
             n,
-            edges,
-            endpoint,
+            edge,
             neighbend,
             nb_start,
             mate: vec![NONE; n],
@@ -273,7 +280,6 @@ impl<'a> Solver<'a> {
             // Only Restart mode keeps per-blossom best-edge lists.
             blossombestedges: if mode == Mode::Restart { vec![None; 2 * n] } else { Vec::new() },
             unusedblossoms: (n as u32..2 * n as u32).rev().collect(),
-            allowedge: vec![false; m],
             queue: Vec::new(),
             edge_queue: Vec::new(),
             bestedgeto: if mode == Mode::Restart { vec![NONE; 2 * n] } else { Vec::new() },
@@ -286,7 +292,7 @@ impl<'a> Solver<'a> {
             now: 0,
             events: RadixQueue::default(),
             deadline: 0,
-            queued: if mode == Mode::Heap { vec![i64::MAX; m + 2 * n] } else { Vec::new() },
+            bqueued: Vec::new(),
         }
     }
 
@@ -294,9 +300,9 @@ impl<'a> Solver<'a> {
     /// (entries are never late, so the earliest is the one that matters: it is re-examined when
     /// it pops).
     fn schedule(&mut self, time: i64, kind: u8, id: usize) {
-        let slot = if kind == 4 { self.edges.len() + id } else { id };
-        if time < self.queued[slot] {
-            self.queued[slot] = time;
+        let slot = self.queued_mut(kind, id);
+        if time < *slot {
+            *slot = time;
             self.events.push(time, kind, id as u32);
         }
     }
@@ -306,6 +312,22 @@ impl<'a> Solver<'a> {
         if let Some(e) = self.bestedge.get_mut(x) {
             *e = NONE;
         }
+    }
+
+    /// The live event key of edge `id` (kinds 2, 3) or blossom `id` (kind 4).
+    fn queued_mut(&mut self, kind: u8, id: usize) -> &mut i64 {
+        if kind == 4 { &mut self.bqueued[id - self.n] } else { &mut self.edge[id].queued }
+    }
+
+    /// The vertex at endpoint `p` (edge `p / 2`, end `p % 2`).
+    fn endpoint(&self, p: usize) -> u32 {
+        self.edge[p >> 1].ends[p & 1]
+    }
+
+    /// Edge `k` as `(u, v, weight)`.
+    fn edge_of(&self, k: usize) -> (u32, u32, i64) {
+        let e = &self.edge[k];
+        (e.ends[0], e.ends[1], e.weight)
     }
 
     /// The index range of `v`'s remote endpoints in `neighbend`.
@@ -359,7 +381,7 @@ impl<'a> Solver<'a> {
     }
 
     fn slack(&self, k: usize) -> i64 {
-        let (i, j, w) = self.edges[k];
+        let (i, j, w) = self.edge_of(k);
         self.vdual(i as usize) + self.vdual(j as usize) - 2 * w
     }
 
@@ -400,7 +422,7 @@ impl<'a> Solver<'a> {
         self.node[b].labelend = narrow(p);
         self.clear_bestedge(w as usize);
         self.clear_bestedge(b);
-        let root = if p == NONE { w } else { self.node[self.node[self.endpoint[p as usize] as usize].inblossom as usize].tree_root };
+        let root = if p == NONE { w } else { self.node[self.node[self.endpoint(p as usize) as usize].inblossom as usize].tree_root };
         self.join_tree(b, root);
         if t == 1 {
             let mut queue = std::mem::take(&mut self.queue);
@@ -410,7 +432,7 @@ impl<'a> Solver<'a> {
             let base = self.blossombase[b] as usize;
             let mp = self.mate[base];
             debug_assert!(mp >= 0, "a T-blossom's base is matched");
-            self.assign_label(self.endpoint[mp as usize], 1, mp ^ 1);
+            self.assign_label(self.endpoint(mp as usize), 1, mp ^ 1);
         }
     }
 
@@ -447,10 +469,10 @@ impl<'a> Solver<'a> {
             if i64::from(self.node[b].labelend) == NONE {
                 v = NONE;
             } else {
-                v = i64::from(self.endpoint[i64::from(self.node[b].labelend) as usize]);
+                v = i64::from(self.endpoint(i64::from(self.node[b].labelend) as usize));
                 b = self.node[v as usize].inblossom as usize;
                 debug_assert_eq!(self.node[b].label, 2);
-                v = i64::from(self.endpoint[i64::from(self.node[b].labelend) as usize]);
+                v = i64::from(self.endpoint(i64::from(self.node[b].labelend) as usize));
             }
             if w != NONE {
                 std::mem::swap(&mut v, &mut w);
@@ -464,7 +486,7 @@ impl<'a> Solver<'a> {
 
     /// Shrinks the cycle closed by edge `k` through `base` into a new S-blossom.
     fn add_blossom(&mut self, base: u32, k: usize) {
-        let (v, w, _) = self.edges[k];
+        let (v, w, _) = self.edge_of(k);
         let bb = self.node[base as usize].inblossom;
         let mut bv = self.node[v as usize].inblossom;
         let mut bw = self.node[w as usize].inblossom;
@@ -472,6 +494,7 @@ impl<'a> Solver<'a> {
         if b - self.n >= self.blossomchilds.len() {
             self.blossomchilds.resize_with(b - self.n + 1, Vec::new);
             self.blossomendps.resize_with(b - self.n + 1, Vec::new);
+            self.bqueued.resize(b - self.n + 1, i64::MAX);
         }
         self.blossombase[b] = i64::from(base);
         self.node[b].blossomparent = narrow(NONE);
@@ -483,7 +506,7 @@ impl<'a> Solver<'a> {
             path.push(bv);
             let le = i64::from(self.node[bv as usize].labelend);
             endps.push(le as u32);
-            let vv = self.endpoint[le as usize];
+            let vv = self.endpoint(le as usize);
             bv = self.node[vv as usize].inblossom;
         }
         path.push(bb);
@@ -495,7 +518,7 @@ impl<'a> Solver<'a> {
             path.push(bw);
             let le = i64::from(self.node[bw as usize].labelend);
             endps.push((le ^ 1) as u32);
-            let ww = self.endpoint[le as usize];
+            let ww = self.endpoint(le as usize);
             bw = self.node[ww as usize].inblossom;
         }
         debug_assert_eq!(self.node[bb as usize].label, 1);
@@ -546,7 +569,7 @@ impl<'a> Solver<'a> {
             for list in lists {
                 for k in list {
                     // The end of edge k outside the new blossom (if either is).
-                    let (i, j, _) = self.edges[k as usize];
+                    let (i, j, _) = self.edge_of(k as usize);
                     let outside = if self.node[j as usize].inblossom as usize == b { i } else { j };
                     let bj = self.node[outside as usize].inblossom as usize;
                     if bj != b && self.node[bj].label == 1 {
@@ -613,7 +636,7 @@ impl<'a> Solver<'a> {
             let at = |j: i64| childs[j.rem_euclid(len) as usize];
             let endps = self.blossomendps[b - self.n].clone();
             let endp_at = |j: i64| endps[j.rem_euclid(len) as usize];
-            let entry_vertex = self.endpoint[(i64::from(self.node[b].labelend) ^ 1) as usize];
+            let entry_vertex = self.endpoint((i64::from(self.node[b].labelend) ^ 1) as usize);
             let entrychild = self.node[entry_vertex as usize].inblossom;
             let mut j = childs.iter().position(|&c| c == entrychild).expect("the entry child is a child") as i64;
             let (jstep, endptrick): (i64, i64) = if j & 1 != 0 {
@@ -624,20 +647,20 @@ impl<'a> Solver<'a> {
             };
             let mut p = i64::from(self.node[b].labelend);
             while j != 0 {
-                let v1 = self.endpoint[(p ^ 1) as usize];
+                let v1 = self.endpoint((p ^ 1) as usize);
                 self.node[v1 as usize].label = 0;
                 let q = i64::from(endp_at(j - endptrick)) ^ endptrick ^ 1;
-                let v2 = self.endpoint[q as usize];
+                let v2 = self.endpoint(q as usize);
                 self.node[v2 as usize].label = 0;
                 self.assign_label(v1, 2, p);
-                self.allowedge[(endp_at(j - endptrick) / 2) as usize] = true;
+                self.edge[(endp_at(j - endptrick) / 2) as usize].allowed = true;
                 j += jstep;
                 p = i64::from(endp_at(j - endptrick)) ^ endptrick;
-                self.allowedge[(p / 2) as usize] = true;
+                self.edge[(p / 2) as usize].allowed = true;
                 j += jstep;
             }
             let bv = at(j) as usize;
-            let v = self.endpoint[(p ^ 1) as usize] as usize;
+            let v = self.endpoint((p ^ 1) as usize) as usize;
             self.node[v].label = 2;
             self.node[bv].label = 2;
             self.node[v].labelend = narrow(p);
@@ -661,7 +684,7 @@ impl<'a> Solver<'a> {
                     debug_assert_eq!(self.node[v as usize].inblossom, bv);
                     self.node[v as usize].label = 0;
                     let base = self.blossombase[bv as usize] as usize;
-                    let partner = self.endpoint[self.mate[base] as usize];
+                    let partner = self.endpoint(self.mate[base] as usize);
                     self.node[partner as usize].label = 0;
                     let le = i64::from(self.node[v as usize].labelend);
                     self.assign_label(v, 2, le);
@@ -678,7 +701,7 @@ impl<'a> Solver<'a> {
                     for v in self.leaves_vec(c) {
                         for idx in self.nbrange(v as usize) {
                             let p = self.neighbend[idx];
-                            let u = self.endpoint[p as usize] as usize;
+                            let u = self.endpoint(p as usize) as usize;
                             if self.node[self.node[u].inblossom as usize].label == 1 {
                                 let k = (p / 2) as usize;
                                 let t = self.now + self.slack(k);
@@ -725,15 +748,16 @@ impl<'a> Solver<'a> {
             let t1 = self.blossomchilds[b - self.n][j.rem_euclid(len) as usize] as usize;
             let p = i64::from(self.blossomendps[b - self.n][(j - endptrick).rem_euclid(len) as usize]) ^ endptrick;
             if t1 >= self.n {
-                self.augment_blossom(t1, self.endpoint[p as usize]);
+                self.augment_blossom(t1, self.endpoint(p as usize));
             }
             j += jstep;
             let t2 = self.blossomchilds[b - self.n][j.rem_euclid(len) as usize] as usize;
             if t2 >= self.n {
-                self.augment_blossom(t2, self.endpoint[(p ^ 1) as usize]);
+                self.augment_blossom(t2, self.endpoint((p ^ 1) as usize));
             }
-            self.mate[self.endpoint[p as usize] as usize] = p ^ 1;
-            self.mate[self.endpoint[(p ^ 1) as usize] as usize] = p;
+            let (a, b) = (self.endpoint(p as usize) as usize, self.endpoint((p ^ 1) as usize) as usize);
+            self.mate[a] = p ^ 1;
+            self.mate[b] = p;
         }
         self.blossomchilds[b - self.n].rotate_left(i as usize);
         self.blossomendps[b - self.n].rotate_left(i as usize);
@@ -743,7 +767,7 @@ impl<'a> Solver<'a> {
 
     /// Augments along the path through edge `k` between two S-vertices of different trees.
     fn augment_matching(&mut self, k: usize) {
-        let (v, w, _) = self.edges[k];
+        let (v, w, _) = self.edge_of(k);
         for (s0, p0) in [(v, 2 * k as i64 + 1), (w, 2 * k as i64)] {
             let (mut s, mut p) = (s0, p0);
             loop {
@@ -756,12 +780,12 @@ impl<'a> Solver<'a> {
                 if i64::from(self.node[bs].labelend) == NONE {
                     break;
                 }
-                let t = self.endpoint[i64::from(self.node[bs].labelend) as usize];
+                let t = self.endpoint(i64::from(self.node[bs].labelend) as usize);
                 let bt = self.node[t as usize].inblossom as usize;
                 debug_assert_eq!(self.node[bt].label, 2);
                 let le = i64::from(self.node[bt].labelend);
-                s = self.endpoint[le as usize];
-                let j = self.endpoint[(le ^ 1) as usize];
+                s = self.endpoint(le as usize);
+                let j = self.endpoint((le ^ 1) as usize);
                 if bt >= self.n {
                     self.augment_blossom(bt, j);
                 }
@@ -826,13 +850,13 @@ impl<'a> Solver<'a> {
         for &v in &region {
             for idx in self.nbrange(v as usize) {
                 let p = self.neighbend[idx];
-                self.allowedge[(p / 2) as usize] = false;
-                let w = self.endpoint[p as usize] as usize;
+                self.edge[(p / 2) as usize].allowed = false;
+                let w = self.endpoint(p as usize) as usize;
                 let bw = self.node[w].inblossom as usize;
                 // A vertex label inside a surviving T-blossom that was justified by an edge from
                 // the dissolved region is void now.
                 let le = i64::from(self.node[w].labelend);
-                if self.node[w].label == 2 && le != NONE && self.endpoint[le as usize] == v && i64::from(self.node[bw].labelend) != le {
+                if self.node[w].label == 2 && le != NONE && self.endpoint(le as usize) == v && i64::from(self.node[bw].labelend) != le {
                     self.node[w].label = 0;
                     self.node[w].labelend = narrow(NONE);
                 }
@@ -870,8 +894,9 @@ impl<'a> Solver<'a> {
         // the S–S keys are fixed, so they come from one sorted array; S–matched events arise as
         // edges are matched and go through a heap. The two streams merge by the same tuple order
         // one heap over both would pop.
-        let mut fixed: Vec<(i64, u32)> = self.edges.iter().enumerate().map(|(k, e)| (w_max - e.2, k as u32)).collect();
-        fixed.sort_unstable();
+        let mut fixed: Vec<(i64, u32)> = self.edge.iter().enumerate().map(|(k, e)| (w_max - e.weight, k as u32)).collect();
+        // Keys are unique (edge index last), so the parallel sort's order is deterministic.
+        rayon::slice::ParallelSliceMut::par_sort_unstable(&mut fixed[..]);
         let mut next = 0;
         let mut heap: BinaryHeap<Reverse<(i64, u32)>> = BinaryHeap::new();
         let mut now = 0;
@@ -887,7 +912,7 @@ impl<'a> Solver<'a> {
             if key > w_max {
                 break;
             }
-            let (u, v, w) = self.edges[k as usize];
+            let (u, v, w) = self.edge_of(k as usize);
             let (fu, fv) = (self.mate[u as usize] == NONE, self.mate[v as usize] == NONE);
             if kind == 1 {
                 if fu || fv {
@@ -908,9 +933,9 @@ impl<'a> Solver<'a> {
             for end in [u, v] {
                 for idx in self.nbrange(end as usize) {
                     let p = self.neighbend[idx];
-                    let x = self.endpoint[p as usize];
+                    let x = self.endpoint(p as usize);
                     if self.mate[x as usize] == NONE {
-                        let (_, _, wx) = self.edges[(p / 2) as usize];
+                        let (_, _, wx) = self.edge_of((p / 2) as usize);
                         heap.push(Reverse((w_max + w - 2 * wx, p / 2)));
                     }
                 }
@@ -991,19 +1016,19 @@ impl<'a> Solver<'a> {
             }
             let (key, kind, id) = self.events.pop().expect("min_key found an entry");
             let id = id as usize;
-            let slot = if kind == 4 { self.edges.len() + id } else { id };
-            if self.queued[slot] != key {
+            let slot = self.queued_mut(kind, id);
+            if *slot != key {
                 continue; // Superseded by an earlier entry.
             }
-            self.queued[slot] = i64::MAX;
+            *slot = i64::MAX;
             // The event is re-derived from the current labels (the kind it was pushed with may
             // be out of date).
             let due = match kind {
                 2 | 3 => {
-                    if self.allowedge[id] {
+                    if self.edge[id].allowed {
                         continue;
                     }
-                    let (i, j, _) = self.edges[id];
+                    let (i, j, _) = self.edge_of(id);
                     let (bi, bj) = (self.node[i as usize].inblossom as usize, self.node[j as usize].inblossom as usize);
                     let (li, lj) = (self.node[bi].label & 3, self.node[bj].label & 3);
                     if bi == bj {
@@ -1046,19 +1071,19 @@ impl<'a> Solver<'a> {
     /// two trees are dissolved already; either way `v` is no longer S then).
     fn scan_edge(&mut self, v: u32, p: u32) -> bool {
         let k = (p / 2) as usize;
-        let w = self.endpoint[p as usize];
+        let w = self.endpoint(p as usize);
         if self.node[v as usize].inblossom == self.node[w as usize].inblossom {
             return false;
         }
         let mut kslack = 0;
-        if !self.allowedge[k] {
+        if !self.edge[k].allowed {
             kslack = self.slack(k);
             if kslack <= 0 {
-                self.allowedge[k] = true;
+                self.edge[k].allowed = true;
             }
         }
         let bw = self.node[w as usize].inblossom as usize;
-        if self.allowedge[k] {
+        if self.edge[k].allowed {
             if self.node[bw].label == 0 {
                 self.assign_label(w, 2, i64::from(p ^ 1));
             } else if self.node[bw].label == 1 {
@@ -1116,7 +1141,9 @@ impl<'a> Solver<'a> {
                     *list = None;
                 }
             }
-            self.allowedge.fill(false);
+            for e in &mut self.edge {
+                e.allowed = false;
+            }
             self.queue.clear();
             self.edge_queue.clear();
             for v in 0..n {
@@ -1171,9 +1198,9 @@ impl<'a> Solver<'a> {
                     1 => break,
                     2 | 3 => {
                         let k = delta_edge as usize;
-                        self.allowedge[k] = true;
+                        self.edge[k].allowed = true;
                         // The S end (for an S–S edge, either).
-                        let (i, j, _) = self.edges[k];
+                        let (i, j, _) = self.edge_of(k);
                         let (v, p) = if self.node[self.node[i as usize].inblossom as usize].label == 1 { (i, 2 * k + 1) } else { (j, 2 * k) };
                         match self.mode {
                             Mode::Heap => self.edge_queue.push((v, p as u32)),

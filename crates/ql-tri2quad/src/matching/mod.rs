@@ -156,7 +156,15 @@ pub fn max_weight_matching_reference(graph: &Graph) -> (Matching, Duals) {
 fn solve(graph: &Graph, mode: blossom::Mode) -> (Matching, Duals) {
     let n = graph.n_vertices;
     let positive: Vec<(u32, u32, i64)> = graph.edges.iter().copied().filter(|e| e.2 > 0).collect();
-    let components = components(n, &positive);
+    let components = match components(n, &positive) {
+        Components::Whole => {
+            // One component holding every vertex: solved in place, nothing to renumber.
+            let solution = blossom::solve_on_big_stack(n, &positive, mode);
+            let matching = Matching { weight: matching_weight(graph, &solution.mate), mate: solution.mate };
+            return (matching, Duals { vertex: solution.dual, blossoms: solution.blossoms });
+        }
+        Components::Parts(parts) => parts,
+    };
     let solved: Vec<(Vec<u32>, blossom::Solution)> = components
         .into_par_iter()
         .map(|c| {
@@ -199,8 +207,15 @@ struct Component {
     edges: Vec<blossom::Edge>,
 }
 
+enum Components {
+    /// The graph is connected and every vertex has an edge.
+    Whole,
+    /// The components with at least one edge.
+    Parts(Vec<Component>),
+}
+
 /// Connected components with at least one edge.
-fn components(n: usize, edges: &[blossom::Edge]) -> Vec<Component> {
+fn components(n: usize, edges: &[blossom::Edge]) -> Components {
     let mut parent: Vec<u32> = (0..n as u32).collect();
     fn find(p: &mut [u32], mut v: u32) -> u32 {
         while p[v as usize] != v {
@@ -215,14 +230,17 @@ fn components(n: usize, edges: &[blossom::Edge]) -> Vec<Component> {
             parent[a.max(b) as usize] = a.min(b);
         }
     }
-    let mut id = vec![u32::MAX; n];
-    let mut local = vec![0u32; n];
-    let mut out: Vec<Component> = Vec::new();
     let mut has_edge = vec![false; n];
     for &(u, v, _) in edges {
         has_edge[u as usize] = true;
         has_edge[v as usize] = true;
     }
+    if n > 0 && has_edge.iter().all(|&h| h) && (0..n as u32).all(|v| find(&mut parent, v) == 0) {
+        return Components::Whole;
+    }
+    let mut id = vec![u32::MAX; n];
+    let mut local = vec![0u32; n];
+    let mut out: Vec<Component> = Vec::new();
     for v in 0..n as u32 {
         if !has_edge[v as usize] {
             continue;
@@ -240,5 +258,5 @@ fn components(n: usize, edges: &[blossom::Edge]) -> Vec<Component> {
         let c = id[find(&mut parent, u) as usize] as usize;
         out[c].edges.push((local[u as usize], local[v as usize], w));
     }
-    out
+    Components::Parts(out)
 }
