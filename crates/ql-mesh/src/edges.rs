@@ -136,3 +136,51 @@ impl EdgeTable {
         &self.sides[self.groups[e] as usize..self.groups[e + 1] as usize]
     }
 }
+
+/// The faces around every vertex: `faces(v)` lists each face with a corner at `v` once, in
+/// ascending order (every fan of a non-manifold vertex included). Built in O(V + C) by a
+/// counting sort of the corners.
+///
+/// ```
+/// use ql_mesh::edges::VertexFaces;
+/// use ql_mesh::generators::{grid, GridParams};
+///
+/// let g = grid(&GridParams { size: [2.0, 1.0], segments: [2, 1] })?; // two quads
+/// let vf = VertexFaces::build(&g);
+/// let shared: Vec<u32> = (0..g.n_vertices() as u32).filter(|&v| vf.faces(v).len() == 2).collect();
+/// assert_eq!(shared.len(), 2); // the middle edge's two ends
+/// # Ok::<(), ql_mesh::MeshError>(())
+/// ```
+#[derive(Clone, Debug)]
+pub struct VertexFaces {
+    start: Vec<u32>,
+    faces: Vec<u32>,
+}
+
+impl VertexFaces {
+    /// Builds the table.
+    pub fn build(mesh: &PolyMesh) -> Self {
+        let (offsets, indices) = mesh.face_layout();
+        let mut start = vec![0u32; mesh.n_vertices() + 1];
+        for &v in indices {
+            start[v as usize + 1] += 1;
+        }
+        for v in 0..mesh.n_vertices() {
+            start[v + 1] += start[v];
+        }
+        let mut fill = start.clone();
+        let mut faces = vec![0u32; indices.len()];
+        for (f, w) in offsets.windows(2).enumerate() {
+            for &v in &indices[w[0] as usize..w[1] as usize] {
+                faces[fill[v as usize] as usize] = f as u32;
+                fill[v as usize] += 1;
+            }
+        }
+        Self { start, faces }
+    }
+
+    /// The faces with a corner at vertex `v`, ascending.
+    pub fn faces(&self, v: u32) -> &[u32] {
+        &self.faces[self.start[v as usize] as usize..self.start[v as usize + 1] as usize]
+    }
+}

@@ -6,7 +6,7 @@ use ql_mesh::generators::{
     BoxParams, CapStyle, ConeParams, CylinderParams, ExtrudeParams, GoldbergParams, LatheParams, TorusParams, box_mesh,
     cone, cylinder, extrude, goldberg, lathe, torus,
 };
-use ql_mesh::edges::{EdgeTable, corner_faces};
+use ql_mesh::edges::{EdgeTable, VertexFaces, corner_faces};
 use ql_mesh::{FaceId, HalfEdgeId, HalfEdgeMesh, PolyMesh, VertexId, mesh_stats, read_mesh};
 use proptest::prelude::*;
 
@@ -195,5 +195,11 @@ proptest! {
         let (fast, reference) = (EdgeTable::build(&mesh, &corners), EdgeTable::build_reference(&mesh, &corners));
         prop_assert_eq!(fast.sides, reference.sides);
         prop_assert_eq!(fast.groups, reference.groups);
+        // The vertex-face table lists exactly the faces with a corner at each vertex, ascending.
+        let vf = VertexFaces::build(&mesh);
+        for v in 0..mesh.n_vertices() as u32 {
+            let expected: Vec<u32> = (0..mesh.n_faces() as u32).filter(|&f| mesh.face(f as usize).contains(&v)).collect();
+            prop_assert_eq!(vf.faces(v), &expected[..]);
+        }
     }
 }

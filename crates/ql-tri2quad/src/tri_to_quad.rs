@@ -3,7 +3,8 @@
 use std::collections::HashSet;
 use std::time::Instant;
 
-use ql_mesh::nalgebra::{Point3, Vector3};
+use ql_mesh::nalgebra::Vector3;
+use ql_mesh::edges::VertexFaces;
 use ql_mesh::verify::{PolygonCheck, Rejection, check_quad};
 use ql_mesh::{FaceId, HalfEdgeId, HalfEdgeMesh, PolyMesh, VertexId, newell_normal};
 use rayon::prelude::*;
@@ -184,6 +185,7 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
     let t_candidates = t_start.elapsed().as_secs_f64();
 
     let t_weights_start = Instant::now();
+    let vertex_faces = VertexFaces::build(mesh);
     // Unit normal and area of every face, from one Newell normal each.
     let (face_normals, face_areas): (Vec<Vector3<f64>>, Vec<f64>) = (0..mesh.n_faces())
         .into_par_iter()
@@ -207,8 +209,8 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
         .par_iter()
         .with_min_len(1024)
         .map_init(
-            || (Vec::new(), Vec::new(), Vec::<FaceId>::with_capacity(16)),
-            |(ring_normals, ring_areas, seen), &h| {
+            || (Vec::new(), Vec::new()),
+            |(ring_normals, ring_areas), &h| {
                 let (f0, f1) = (he.face(h).expect("interior"), he.face(he.twin(h)).expect("interior"));
                 let (n0, n1) = (face_normals[f0.idx()], face_normals[f1.idx()]);
                 if n0.dot(&n1) <= 0.0 {
@@ -231,13 +233,30 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
                 let edge_normal = (n0 + n1).normalize();
                 ring_normals.clear();
                 ring_areas.clear();
-                seen.clear();
-                for f in he.vertex_faces(u).chain(he.vertex_faces(v)) {
-                    if !seen.contains(&f) {
-                        seen.push(f);
-                        ring_normals.push(face_normals[f.idx()]);
-                        ring_areas.push(face_areas[f.idx()]);
-                    }
+                // The faces around u or v: a merge of the two ascending lists, each face once.
+                let (mut a, mut b) = (vertex_faces.faces(u.0), vertex_faces.faces(v.0));
+                loop {
+                    let f = match (a.first(), b.first()) {
+                        (Some(&x), Some(&y)) if x == y => {
+                            (a, b) = (&a[1..], &b[1..]);
+                            x
+                        }
+                        (Some(&x), Some(&y)) if x < y => {
+                            a = &a[1..];
+                            x
+                        }
+                        (_, Some(&y)) => {
+                            b = &b[1..];
+                            y
+                        }
+                        (Some(&x), None) => {
+                            a = &a[1..];
+                            x
+                        }
+                        (None, None) => break,
+                    } as usize;
+                    ring_normals.push(face_normals[f]);
+                    ring_areas.push(face_areas[f]);
                 }
                 let principal = principal_direction(&edge_normal, ring_normals, ring_areas);
                 let dir = (mesh.position(v.0) - mesh.position(u.0)).normalize();
@@ -265,7 +284,9 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
     let graph = Graph::new(mesh.n_faces(), candidates.iter().map(|c| (c.t0, c.t1, to_int(c.weight))).collect())?;
     let (matching, optimal) = match config.strategy {
         Strategy::Global => {
+            if std::env::var_os("QL_STATS").is_some() { eprintln!("graph {:.4}", t_matching_start.elapsed().as_secs_f64()); }
             let (m, duals) = max_weight_matching(&graph);
+            if std::env::var_os("QL_STATS").is_some() { eprintln!("mwm {:.4}", t_matching_start.elapsed().as_secs_f64()); }
             let optimal = if config.certify {
                 verify_optimal(&graph, &m, &duals)?;
                 Some(true)
@@ -290,32 +311,32 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
             }
         }
     }
-    let mut faces: Vec<Vec<u32>> = Vec::with_capacity(mesh.n_faces());
+    // The output in the compact layout (no allocation per face).
+    let mut offsets: Vec<u32> = Vec::with_capacity(mesh.n_faces() + 1);
+    let mut indices: Vec<u32> = Vec::with_capacity(mesh.n_corners());
+    offsets.push(0);
     let (mut merged, mut flipped, mut objective, mut objective_int) = (0, 0, 0.0, 0);
     for (f, &pick) in chosen.iter().enumerate() {
         match (pick, matching.mate[f]) {
             (Some(k), _) => {
                 let c = &candidates[k];
-                let mut quad = c.quad.to_vec();
-                let pts: Vec<Point3<f64>> = quad.iter().map(|&i| mesh.position(i)).collect();
+                let mut quad = c.quad;
+                let pts = quad.map(|i| mesh.position(i));
                 if newell_normal(&pts).dot(&(face_normals[c.t0 as usize] + face_normals[c.t1 as usize])) < 0.0 {
                     quad.reverse();
                     flipped += 1;
                 }
-                faces.push(quad);
+                indices.extend_from_slice(&quad);
                 merged += 1;
                 objective += c.weight;
                 objective_int += to_int(c.weight);
             }
-            (None, Some(partner)) if (partner as usize) < f => {}
-            _ => faces.push(mesh.face(f).to_vec()),
+            (None, Some(partner)) if (partner as usize) < f => continue,
+            _ => indices.extend_from_slice(mesh.face(f)),
         }
+        offsets.push(indices.len() as u32);
     }
-    let out = PolyMesh::new(mesh.positions().to_vec(), faces)?;
-    let out = match mesh.normals() {
-        Some(n) => out.with_normals(n.to_vec())?,
-        None => out,
-    };
+    let out = PolyMesh::from_flat(mesh.positions().to_vec(), offsets, indices, mesh.normals().map(<[_]>::to_vec))?;
     let input_triangles = mesh.faces().filter(|f| f.len() == 3).count();
     let t_output = t_output_start.elapsed().as_secs_f64();
     let report = Report {

@@ -65,6 +65,11 @@ struct Node {
 pub(super) const MAX_SIZE: usize = 1 << 30;
 
 /// An endpoint, blossom or NONE stored in a 32-bit [`Node`] field (in range by [`MAX_SIZE`]).
+impl Node {
+    /// A node before its first use.
+    const UNUSED: Node = Node { dual: 0, stamp: 0, labelend: -1, blossomparent: -1, inblossom: 0, tree_root: u32::MAX, tree_slot: u32::MAX, label: 0 };
+}
+
 fn narrow(x: i64) -> i32 {
     debug_assert!((-1..2 * MAX_SIZE as i64).contains(&x));
     x as i32
@@ -222,7 +227,7 @@ pub(super) fn solve(n: usize, edges: &[Edge], mode: Mode) -> Solution {
 
     let mate = s.mate.iter().map(|&p| (p != NONE).then(|| s.endpoint(p as usize))).collect();
     let mut blossoms = Vec::new();
-    for b in n..2 * n {
+    for b in n..s.node.len() {
         if s.blossombase[b] >= 0 && s.node[b].dual > 0 {
             let mut leaves = Vec::new();
             s.leaves(b as u32, &mut leaves);
@@ -253,18 +258,9 @@ impl Solver {
             fill[j as usize] += 1;
         }
         let max_weight = edges.iter().map(|e| e.2).max().unwrap_or(0).max(0);
-        let mut blossombase: Vec<i64> = (0..n as i64).collect();
-        blossombase.extend(std::iter::repeat_n(NONE, n));
-        let mut node = vec![
-            Node { dual: max_weight, stamp: 0, labelend: -1, blossomparent: -1, inblossom: 0, tree_root: u32::MAX, tree_slot: u32::MAX, label: 0 };
-            2 * n
-        ];
-        for (v, x) in node[..n].iter_mut().enumerate() {
-            x.inblossom = v as u32;
-        }
-        for x in &mut node[n..] {
-            x.dual = 0;
-        }
+        let blossombase: Vec<i64> = (0..n as i64).collect();
+        // Vertices now; blossoms are appended as they are first formed (most graphs need few).
+        let node: Vec<Node> = (0..n as u32).map(|v| Node { dual: max_weight, inblossom: v, ..Node::UNUSED }).collect();
         Self {
             n,
             edge,
@@ -279,7 +275,7 @@ impl Solver {
             bestedge: if mode == Mode::Restart { vec![NONE; 2 * n] } else { Vec::new() },
             // Only Restart mode keeps per-blossom best-edge lists.
             blossombestedges: if mode == Mode::Restart { vec![None; 2 * n] } else { Vec::new() },
-            unusedblossoms: (n as u32..2 * n as u32).rev().collect(),
+            unusedblossoms: Vec::new(),
             queue: Vec::new(),
             edge_queue: Vec::new(),
             bestedgeto: if mode == Mode::Restart { vec![NONE; 2 * n] } else { Vec::new() },
@@ -490,12 +486,20 @@ impl Solver {
         let bb = self.node[base as usize].inblossom;
         let mut bv = self.node[v as usize].inblossom;
         let mut bw = self.node[w as usize].inblossom;
-        let b = self.unusedblossoms.pop().expect("at most n blossoms exist at once") as usize;
-        if b - self.n >= self.blossomchilds.len() {
-            self.blossomchilds.resize_with(b - self.n + 1, Vec::new);
-            self.blossomendps.resize_with(b - self.n + 1, Vec::new);
-            self.bqueued.resize(b - self.n + 1, i64::MAX);
-        }
+        let b = match self.unusedblossoms.pop() {
+            Some(b) => b as usize,
+            None => {
+                // A new blossom id: the per-blossom state grows by one.
+                let b = self.node.len();
+                debug_assert!(b < 2 * self.n, "at most n blossoms exist at once");
+                self.node.push(Node { dual: 0, ..Node::UNUSED });
+                self.blossombase.push(NONE);
+                self.blossomchilds.push(Vec::new());
+                self.blossomendps.push(Vec::new());
+                self.bqueued.push(i64::MAX);
+                b
+            }
+        };
         self.blossombase[b] = i64::from(base);
         self.node[b].blossomparent = narrow(NONE);
         self.node[bb as usize].blossomparent = narrow(b as i64);
@@ -967,7 +971,7 @@ impl Solver {
                 }
             }
         }
-        for b in 0..2 * n {
+        for b in 0..self.node.len() {
             if i64::from(self.node[b].blossomparent) == NONE && self.node[b].label == 1 && self.bestedge[b] != NONE {
                 let kslack = self.slack(self.bestedge[b] as usize);
                 debug_assert_eq!(kslack % 2, 0, "S–S slack is even with integer weights");
@@ -979,7 +983,7 @@ impl Solver {
                 }
             }
         }
-        for b in n..2 * n {
+        for b in n..self.node.len() {
             if self.blossombase[b] >= 0 && i64::from(self.node[b].blossomparent) == NONE && self.node[b].label == 2 && self.node[b].dual < delta {
                 delta = self.node[b].dual;
                 delta_type = 4;
@@ -993,7 +997,7 @@ impl Solver {
                 _ => {}
             }
         }
-        for b in n..2 * n {
+        for b in n..self.node.len() {
             if self.blossombase[b] >= 0 && i64::from(self.node[b].blossomparent) == NONE {
                 match self.node[b].label {
                     1 => self.node[b].dual += delta,
@@ -1136,7 +1140,7 @@ impl Solver {
                 x.label = 0;
             }
             self.bestedge.fill(NONE);
-            for b in n..2 * n {
+            for b in n..self.node.len() {
                 if let Some(list) = self.blossombestedges.get_mut(b) {
                     *list = None;
                 }
@@ -1212,7 +1216,7 @@ impl Solver {
             }
             if !augmented {
                 // The duals are final: make every stored value exact.
-                for b in 0..2 * n {
+                for b in 0..self.node.len() {
                     if i64::from(self.node[b].blossomparent) == NONE && (b < n || self.blossombase[b] >= 0) {
                         self.settle(b);
                     }
@@ -1220,7 +1224,7 @@ impl Solver {
                 break;
             }
             // End of stage: expand S-blossoms whose dual reached zero.
-            for b in n..2 * n {
+            for b in n..self.node.len() {
                 if i64::from(self.node[b].blossomparent) == NONE && self.blossombase[b] >= 0 && self.node[b].label == 1 && self.node[b].dual == 0 {
                     self.expand_blossom(b, true);
                 }
