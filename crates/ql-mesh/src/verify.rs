@@ -3,7 +3,7 @@
 
 use nalgebra::Point3;
 
-use crate::geometry::{is_convex, is_convex_about, normal_angle, unit_normal, vertex_centroid};
+use crate::geometry::{is_convex, is_convex_about, newell_normal, normal_angle, unit_normal, vertex_centroid};
 
 /// Angles within this many degrees of a threshold count as on it: a corner that is exactly
 /// 30° by construction (the fan of a 12-gon cap) comes out of floating point as 29.99999999999°
@@ -139,37 +139,82 @@ pub fn check_polygon(points: &[Point3<f64>], check: &PolygonCheck) -> Result<(),
     Ok(())
 }
 
-/// [`check_polygon`] for a quad, computing each quantity once, and returning the four corner
-/// angles (radians, as [`corner_angle`]) of a quad that passes. Same verdict and the same
-/// rejection as [`check_polygon`] on every input (the tests compare the two); the Tri-to-Quad
-/// prefilter runs it on every candidate and reuses the angles for its weights.
+/// [`check_polygon`] for quads, prepared once for many: each quantity is computed once per
+/// quad and the passing quad's four corner angles (radians, as [`corner_angle`]) are returned,
+/// so the Tri-to-Quad prefilter reuses them for its weights. Same verdict and the same
+/// rejection as [`check_polygon`] (the tests compare the two); the folds are compared without
+/// an arc tangent (see [`QuadCheck::check`]).
 ///
-/// # Errors
-/// The first [`Rejection`], as [`check_polygon`].
-pub fn check_quad(quad: &[Point3<f64>; 4], check: &PolygonCheck) -> Result<[f64; 4], Rejection> {
-    let Some(normal) = unit_normal(quad) else { return Err(Rejection::Degenerate) };
-    if (0..4).any(|i| quad[i] == quad[(i + 1) % 4]) {
-        return Err(Rejection::Degenerate);
+/// ```
+/// use nalgebra::Point3;
+/// use ql_mesh::verify::{PolygonCheck, QuadCheck};
+///
+/// let check = QuadCheck::new(&PolygonCheck::default());
+/// let square = [(0., 0.), (1., 0.), (1., 1.), (0., 1.)].map(|(x, y)| Point3::new(x, y, 0.0));
+/// let angles = check.check(&square).unwrap();
+/// assert!(angles.iter().all(|a| (a - std::f64::consts::FRAC_PI_2).abs() < 1e-12));
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QuadCheck {
+    check: PolygonCheck,
+    /// The fold limit (with [`ANGLE_EPS_DEG`]) as a unit vector `(cos, sin)`; `None` when it is
+    /// π or more (no fold is rejected).
+    fold_limit: Option<(f64, f64)>,
+}
+
+impl QuadCheck {
+    /// Prepares `check` for quads.
+    pub fn new(check: &PolygonCheck) -> Self {
+        let limit = (check.dihedral_max_deg + ANGLE_EPS_DEG).to_radians();
+        let fold_limit = (limit < std::f64::consts::PI).then(|| (limit.cos(), limit.sin()));
+        Self { check: *check, fold_limit }
     }
-    let mut angles = [0.0; 4];
-    for (corner, angle) in angles.iter_mut().enumerate() {
-        *angle = corner_angle(quad, corner);
-        let degrees = angle.to_degrees();
-        if !(check.angle_min_deg - ANGLE_EPS_DEG..=check.angle_max_deg + ANGLE_EPS_DEG).contains(&degrees) {
-            return Err(Rejection::Angle { corner, degrees });
+
+    /// Checks one quad.
+    ///
+    /// A fold is the angle between the normals `n0`, `n1` of a diagonal split's two triangles:
+    /// the polar angle of `(n0·n1, |n0 × n1|)`, in `[0, π]` and independent of the normals'
+    /// lengths. It exceeds a limit `t < π` exactly when `(cos t, sin t) × (n0·n1, |n0 × n1|)` is
+    /// positive, so the triangle normals are neither normalised nor turned into angles unless
+    /// the quad is rejected (to report its fold in degrees).
+    ///
+    /// # Errors
+    /// The first [`Rejection`], as [`check_polygon`].
+    pub fn check(&self, quad: &[Point3<f64>; 4]) -> Result<[f64; 4], Rejection> {
+        let check = &self.check;
+        let Some(normal) = unit_normal(quad) else { return Err(Rejection::Degenerate) };
+        if (0..4).any(|i| quad[i] == quad[(i + 1) % 4]) {
+            return Err(Rejection::Degenerate);
         }
-    }
-    if !is_convex_about(quad, &normal) {
-        return Err(Rejection::NotConvex);
-    }
-    let folds = diagonal_dihedrals(quad).ok_or(Rejection::Degenerate)?;
-    for (diagonal, f) in folds.into_iter().enumerate() {
-        let degrees = f.to_degrees();
-        if degrees > check.dihedral_max_deg + ANGLE_EPS_DEG {
-            return Err(Rejection::Dihedral { diagonal, degrees });
+        let mut angles = [0.0; 4];
+        for (corner, angle) in angles.iter_mut().enumerate() {
+            *angle = corner_angle(quad, corner);
+            let degrees = angle.to_degrees();
+            if !(check.angle_min_deg - ANGLE_EPS_DEG..=check.angle_max_deg + ANGLE_EPS_DEG).contains(&degrees) {
+                return Err(Rejection::Angle { corner, degrees });
+            }
         }
+        if !is_convex_about(quad, &normal) {
+            return Err(Rejection::NotConvex);
+        }
+        // The splits along corners 0–2 and 1–3, each as its two triangles' Newell normals
+        // (unnormalised). Any degenerate one rejects the quad before a fold is compared.
+        let [a, b, c, d] = *quad;
+        let splits = [([a, b, c], [a, c, d]), ([a, b, d], [b, c, d])].map(|(t0, t1)| (newell_normal(&t0), newell_normal(&t1)));
+        if splits.iter().any(|(n0, n1)| !(n0.norm() > f64::MIN_POSITIVE && n1.norm() > f64::MIN_POSITIVE)) {
+            return Err(Rejection::Degenerate);
+        }
+        if let Some((cos_t, sin_t)) = self.fold_limit {
+            for (diagonal, (n0, n1)) in splits.iter().enumerate() {
+                let (cos, sin) = (n0.dot(n1), n0.cross(n1).norm());
+                if cos_t * sin - sin_t * cos > 0.0 {
+                    let degrees = normal_angle(&(n0 / n0.norm()), &(n1 / n1.norm())).to_degrees();
+                    return Err(Rejection::Dihedral { diagonal, degrees });
+                }
+            }
+        }
+        Ok(angles)
     }
-    Ok(angles)
 }
 
 #[cfg(test)]
@@ -220,17 +265,19 @@ mod tests {
     }
 
     proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(4096))]
+
         /// The quad fast path and the general check agree on every quad: random corners on a
         /// small grid (coincident, collinear, folded, bow-tie and concave quads all occur) and
         /// random thresholds.
         #[test]
-        fn check_quad_is_check_polygon(
+        fn quad_check_is_check_polygon(
             corners in proptest::array::uniform4(proptest::array::uniform3(-2i8..=2)),
             lo in 0.0f64..60.0, hi in 100.0f64..180.0, fold in 0.0f64..90.0,
         ) {
             let q = corners.map(|[x, y, z]| Point3::new(f64::from(x), f64::from(y), 0.5 * f64::from(z)));
             let c = PolygonCheck { angle_min_deg: lo, angle_max_deg: hi, dihedral_max_deg: fold, ..PolygonCheck::default() };
-            let fast = check_quad(&q, &c);
+            let fast = QuadCheck::new(&c).check(&q);
             proptest::prop_assert_eq!(fast.map(|_| ()), check_polygon(&q, &c));
             if let Ok(angles) = fast {
                 proptest::prop_assert_eq!(angles.to_vec(), corner_angles(&q));

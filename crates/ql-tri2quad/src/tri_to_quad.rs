@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use ql_mesh::nalgebra::Vector3;
 use ql_mesh::edges::VertexFaces;
-use ql_mesh::verify::{PolygonCheck, Rejection, check_quad};
+use ql_mesh::verify::{PolygonCheck, QuadCheck, Rejection};
 use ql_mesh::{FaceId, HalfEdgeId, HalfEdgeMesh, PolyMesh, VertexId, newell_normal};
 use rayon::prelude::*;
 
@@ -133,7 +133,7 @@ struct Candidate {
 ///    non-manifold and orientation-conflicting edges are never merged; non-triangle faces pass
 ///    through unchanged, in their original order of corners).
 /// 2. Prefilter: the triangles' normals agree (positive dot product) and the quad passes
-///    [`check_quad`] (corner angles, convexity, both diagonal folds).
+///    [`QuadCheck`] (corner angles, convexity, both diagonal folds).
 /// 3. Weights `w = α₁·Q_angle + α₂·Q_align` (see [`weights`](crate::weights)).
 /// 4. Matching: the exact maximum-weight matching on the triangle dual graph (each triangle in
 ///    at most one quad), or greedy.
@@ -186,11 +186,17 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
 
     let t_weights_start = Instant::now();
     let vertex_faces = VertexFaces::build(mesh);
+    let quad_check = QuadCheck::new(&config.check);
     // Unit normal and area of every face, from one Newell normal each.
     let (face_normals, face_areas): (Vec<Vector3<f64>>, Vec<f64>) = (0..mesh.n_faces())
         .into_par_iter()
         .map(|f| {
-            let n = newell_normal(&mesh.face_positions(f));
+            let face = mesh.face(f);
+            let n = if let &[a, b, c] = face {
+                newell_normal(&[a, b, c].map(|i| mesh.position(i)))
+            } else {
+                newell_normal(&mesh.face_positions(f))
+            };
             let len = n.norm();
             (if len > f64::MIN_POSITIVE { n / len } else { Vector3::zeros() }, 0.5 * len)
         })
@@ -223,7 +229,7 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
                 let x = he.destination(he.next(he.twin(h)));
                 let quad = [u.0, x.0, v.0, w.0];
                 let pts = quad.map(|i| mesh.position(i));
-                let angles = match check_quad(&pts, &config.check) {
+                let angles = match quad_check.check(&pts) {
                     Ok(angles) => angles,
                     Err(Rejection::Degenerate) => return Verdict::Degenerate,
                     Err(Rejection::Angle { .. }) => return Verdict::Angle,

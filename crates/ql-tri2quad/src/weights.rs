@@ -30,7 +30,7 @@ pub fn q_angle(quad: &[Point3<f64>; 4]) -> f64 {
     q_angle_of(&[0, 1, 2, 3].map(|i| corner_angle(quad, i)))
 }
 
-/// [`q_angle`] from the four corner angles (radians), as [`check_quad`](ql_mesh::verify::check_quad)
+/// [`q_angle`] from the four corner angles (radians), as [`QuadCheck::check`](ql_mesh::verify::QuadCheck::check)
 /// returns them.
 pub fn q_angle_of(angles: &[f64; 4]) -> f64 {
     angles.iter().map(|a| (90.0 - (a.to_degrees() - 90.0).abs()).max(0.0)).sum::<f64>() / 360.0

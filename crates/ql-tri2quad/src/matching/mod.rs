@@ -155,7 +155,12 @@ pub fn max_weight_matching_reference(graph: &Graph) -> (Matching, Duals) {
 
 fn solve(graph: &Graph, mode: blossom::Mode) -> (Matching, Duals) {
     let n = graph.n_vertices;
-    let positive: Vec<(u32, u32, i64)> = graph.edges.iter().copied().filter(|e| e.2 > 0).collect();
+    // Edges of weight ≤ 0 never improve a matching; without any, the graph's own list serves.
+    let positive: std::borrow::Cow<'_, [(u32, u32, i64)]> = if graph.edges.iter().all(|e| e.2 > 0) {
+        std::borrow::Cow::Borrowed(&graph.edges)
+    } else {
+        std::borrow::Cow::Owned(graph.edges.iter().copied().filter(|e| e.2 > 0).collect())
+    };
     let components = match components(n, &positive) {
         Components::Whole => {
             // One component holding every vertex: solved in place, nothing to renumber.
