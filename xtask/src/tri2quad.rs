@@ -49,6 +49,27 @@ impl Obj {
         self.faces.iter().filter(|f| f.len() == 4).count() as f64 / self.faces.len().max(1) as f64
     }
 
+    /// Mean over quads of the mean deviation of their corner angles from 90°, in degrees (0 for
+    /// rectangles; a 60°/120° rhombus scores 30). Lower is better: the quad quality that
+    /// opposite-edge parallelism cannot see (a parallelogram is parallel, not square).
+    fn angle_deviation(&self) -> f64 {
+        let (mut sum, mut n) = (0.0, 0);
+        for f in self.faces.iter().filter(|f| f.len() == 4) {
+            let p: Vec<[f64; 3]> = f.iter().map(|&i| self.positions[i]).collect();
+            let mut dev = 0.0;
+            for i in 0..4 {
+                let (a, b) = ([0, 1, 2].map(|k| p[(i + 3) % 4][k] - p[i][k]), [0, 1, 2].map(|k| p[(i + 1) % 4][k] - p[i][k]));
+                let dot: f64 = (0..3).map(|k| a[k] * b[k]).sum();
+                let cross = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+                let angle = cross.iter().map(|x| x * x).sum::<f64>().sqrt().atan2(dot).to_degrees();
+                dev += (angle - 90.0).abs() / 4.0;
+            }
+            sum += dev;
+            n += 1;
+        }
+        sum / f64::from(n.max(1))
+    }
+
     /// Opposite-edge parallelism, as `ql_mesh::opposite_edge_parallelism` defines it.
     fn oep(&self) -> f64 {
         let (mut sum, mut n) = (0.0, 0);
@@ -114,7 +135,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let dir = target_dir().join("xtask-bench/tri2quad");
     std::fs::create_dir_all(&dir)?;
     let mut table = String::from(
-        "| input | triangles | valid / candidates | candidates (s) | weights (s) | matching (s) | output (s) | process wall (s) | quad ratio | OEP | recovery | certified optimal |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| input | triangles | valid / candidates | candidates (s) | weights (s) | matching (s) | output (s) | operator (s) | process wall (s) | quad ratio | OEP | angle dev. (°) | recovery | certified optimal |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for size in &sizes {
         let (frequency, grid) = match size.as_str() {
@@ -163,8 +184,9 @@ pub fn run(args: &[&str]) -> Result<()> {
             } else {
                 "–".into()
             };
+            let ours = read_obj(&output)?;
             let row = format!(
-                "| {name} | {} | {} / {} | {:.3} | {:.3} | {:.3} | {:.3} | {wall:.2} | {:.4} | {:.4} | {recovery} | {} |\n",
+                "| {name} | {} | {} / {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {wall:.2} | {:.4} | {:.4} | {:.2} | {recovery} | {} |\n",
                 field(&json, "input_triangles"),
                 field(&json, "valid_candidates"),
                 field(&json, "candidates"),
@@ -172,8 +194,10 @@ pub fn run(args: &[&str]) -> Result<()> {
                 phase("weights"),
                 phase("matching"),
                 phase("output"),
+                phase("candidates") + phase("weights") + phase("matching") + phase("output"),
                 num("quad_ratio"),
                 num("oep"),
+                ours.angle_deviation(),
                 field(&json, "optimal"),
             );
             print!("{row}");
@@ -185,16 +209,28 @@ pub fn run(args: &[&str]) -> Result<()> {
                 let wall = start.elapsed().as_secs_f64();
                 let obj = read_obj(&pm_out)?;
                 let recovery = if *has_truth {
-                    let gt = read_obj(&truth)?.quad_keys();
-                    format!("{:.4}", gt.intersection(&obj.quad_keys()).count() as f64 / gt.len() as f64)
+                    // PyMeshLab keeps the input's vertices in order (it writes them with seven
+                    // decimals): then its quads compare by vertex index, as ours do. Only if
+                    // it renumbered are quads compared by rounded corner positions.
+                    let input_obj = read_obj(&input)?;
+                    let same_vertices = input_obj.positions.len() == obj.positions.len()
+                        && input_obj.positions.iter().zip(&obj.positions).all(|(a, b)| (0..3).all(|k| (a[k] - b[k]).abs() < 1e-6));
+                    if same_vertices {
+                        let (gt, got) = (face_sets(&truth, 4)?, face_sets(&pm_out, 4)?);
+                        format!("{:.4}", gt.intersection(&got).count() as f64 / gt.len() as f64)
+                    } else {
+                        let gt = read_obj(&truth)?.quad_keys();
+                        format!("{:.4} (by position)", gt.intersection(&obj.quad_keys()).count() as f64 / gt.len() as f64)
+                    }
                 } else {
                     "–".into()
                 };
                 let row = format!(
-                    "| ↳ PyMeshLab `meshing_tri_to_quad_dominant(level=2)` | | | | | {} (filter) | | {wall:.2} | {:.4} | {:.4} | {recovery} | no (greedy) |\n",
+                    "| ↳ PyMeshLab `meshing_tri_to_quad_dominant(level=2)` | | | | | | | {} (filter) | {wall:.2} | {:.4} | {:.4} | {:.2} | {recovery} | no (greedy) |\n",
                     field(&json, "seconds").parse::<f64>().map_or("?".into(), |s| format!("{s:.3}")),
                     obj.quad_ratio(),
                     obj.oep(),
+                    obj.angle_deviation(),
                 );
                 print!("{row}");
                 table.push_str(&row);
@@ -202,7 +238,7 @@ pub fn run(args: &[&str]) -> Result<()> {
                     let json = python(py, "networkx_matching.py", &[&graph])?;
                     let same = field(&json, "weight") == field(&std::fs::read_to_string(&report)?, "objective_int");
                     let row = format!(
-                        "| ↳ networkx `max_weight_matching`, same graph | | | | | {} (matching) | | | | | | objective {} ours |\n",
+                        "| ↳ networkx `max_weight_matching`, same graph | | | | | {} (matching) | | | | | | | | objective {} ours |\n",
                         field(&json, "seconds").parse::<f64>().map_or("?".into(), |s| format!("{s:.1}")),
                         if same { "identical to" } else { "DIFFERENT from" },
                     );

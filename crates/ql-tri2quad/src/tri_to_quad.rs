@@ -1,12 +1,11 @@
 //! [`tri_to_quad`]: the operator.
 
-use std::collections::HashSet;
 use std::time::Instant;
 
 use ql_mesh::nalgebra::Vector3;
-use ql_mesh::edges::VertexFaces;
+use ql_mesh::edges::{EdgeTable, VertexFaces, corner_faces, side_vertices};
 use ql_mesh::verify::{PolygonCheck, QuadCheck, Rejection};
-use ql_mesh::{FaceId, HalfEdgeId, HalfEdgeMesh, PolyMesh, VertexId, newell_normal};
+use ql_mesh::{PolyMesh, newell_normal};
 use rayon::prelude::*;
 
 use crate::matching::{Graph, greedy_matching, max_weight_matching, verify_optimal};
@@ -120,6 +119,40 @@ pub struct Tri2Quad {
     pub graph: Graph,
 }
 
+/// An interior edge `u → v` of triangle `f0` (third corner `w`) whose twin `v → u` runs in
+/// triangle `f1` (third corner `x`): the quad `u, x, v, w` keeps both triangles' winding.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct CandidatePair {
+    f0: u32,
+    f1: u32,
+    u: u32,
+    v: u32,
+    w: u32,
+    x: u32,
+}
+
+/// Every edge with exactly two face sides, running opposite ways, both in triangles (boundary,
+/// non-manifold and orientation-conflicting edges never merge), in edge-table order; `u → v`
+/// is the side of the lower corner index. The same pairs, in the same order, as the interior
+/// half-edge pairs of [`ql_mesh::HalfEdgeMesh`] (the tests compare the two), without building
+/// the rest of the half-edge structure.
+fn candidate_pairs(mesh: &PolyMesh) -> Vec<CandidatePair> {
+    let corners = corner_faces(mesh);
+    let table = EdgeTable::build(mesh, &corners);
+    let third = |f: u32, u: u32, v: u32| mesh.face(f as usize).iter().copied().find(|&i| i != u && i != v);
+    (0..table.n_edges())
+        .filter_map(|e| {
+            let [s0, s1] = table.group(e) else { return None };
+            let ((u, v), back) = (side_vertices(mesh, &corners, s0.corner_idx), side_vertices(mesh, &corners, s1.corner_idx));
+            let (f0, f1) = (corners[s0.corner_idx as usize], corners[s1.corner_idx as usize]);
+            if back != (v, u) || f0 == f1 || mesh.face_arity(f0 as usize) != 3 || mesh.face_arity(f1 as usize) != 3 {
+                return None;
+            }
+            Some(CandidatePair { f0, f1, u, v, w: third(f0, u, v)?, x: third(f1, u, v)? })
+        })
+        .collect()
+}
+
 struct Candidate {
     t0: u32,
     t1: u32,
@@ -167,21 +200,7 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
         }
     }
     let t_start = Instant::now();
-    let he = HalfEdgeMesh::build(mesh);
-    let nonmanifold: HashSet<(VertexId, VertexId)> = he.nonmanifold_edges().iter().copied().collect();
-    let is_tri = |f: FaceId| mesh.face_arity(f.idx()) == 3;
-    let mut pairs = Vec::new();
-    for h in (0..he.n_halfedges() as u32).step_by(2).map(HalfEdgeId) {
-        let (Some(f0), Some(f1)) = (he.face(h), he.face(he.twin(h))) else { continue };
-        if !is_tri(f0) || !is_tri(f1) || f0 == f1 {
-            continue;
-        }
-        let (u, v) = (he.origin(h), he.destination(h));
-        if !nonmanifold.is_empty() && nonmanifold.contains(&(u.min(v), u.max(v))) {
-            continue;
-        }
-        pairs.push(h);
-    }
+    let pairs = candidate_pairs(mesh);
     let t_candidates = t_start.elapsed().as_secs_f64();
 
     let t_weights_start = Instant::now();
@@ -216,18 +235,14 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
         .with_min_len(1024)
         .map_init(
             || (Vec::new(), Vec::new()),
-            |(ring_normals, ring_areas), &h| {
-                let (f0, f1) = (he.face(h).expect("interior"), he.face(he.twin(h)).expect("interior"));
-                let (n0, n1) = (face_normals[f0.idx()], face_normals[f1.idx()]);
+            |(ring_normals, ring_areas), &CandidatePair { f0, f1, u, v, w, x }| {
+                let (n0, n1) = (face_normals[f0 as usize], face_normals[f1 as usize]);
                 if n0.dot(&n1) <= 0.0 {
                     return Verdict::Normals;
                 }
                 // h = u→v in triangle (u, v, w); its twin v→u in triangle (v, u, x). The quad
                 // u, x, v, w keeps both triangles' winding.
-                let (u, v) = (he.origin(h), he.destination(h));
-                let w = he.destination(he.next(h));
-                let x = he.destination(he.next(he.twin(h)));
-                let quad = [u.0, x.0, v.0, w.0];
+                let quad = [u, x, v, w];
                 let pts = quad.map(|i| mesh.position(i));
                 let angles = match quad_check.check(&pts) {
                     Ok(angles) => angles,
@@ -240,7 +255,7 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
                 ring_normals.clear();
                 ring_areas.clear();
                 // The faces around u or v: a merge of the two ascending lists, each face once.
-                let (mut a, mut b) = (vertex_faces.faces(u.0), vertex_faces.faces(v.0));
+                let (mut a, mut b) = (vertex_faces.faces(u), vertex_faces.faces(v));
                 loop {
                     let f = match (a.first(), b.first()) {
                         (Some(&x), Some(&y)) if x == y => {
@@ -265,9 +280,9 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
                     ring_areas.push(face_areas[f]);
                 }
                 let principal = principal_direction(&edge_normal, ring_normals, ring_areas);
-                let dir = (mesh.position(v.0) - mesh.position(u.0)).normalize();
+                let dir = (mesh.position(v) - mesh.position(u)).normalize();
                 let weight = config.alpha_angle * q_angle_of(&angles) + config.alpha_align * q_align(&dir, principal);
-                Verdict::Keep(Candidate { t0: f0.0, t1: f1.0, quad, weight })
+                Verdict::Keep(Candidate { t0: f0, t1: f1, quad, weight })
             },
         )
         .collect();
@@ -366,4 +381,45 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
         },
     };
     Ok(Tri2Quad { mesh: out, report, graph })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ql_mesh::{HalfEdgeId, HalfEdgeMesh};
+
+    /// The candidates as the interior half-edge pairs of the half-edge structure (the reference).
+    fn candidate_pairs_by_halfedges(mesh: &PolyMesh) -> Vec<CandidatePair> {
+        let he = HalfEdgeMesh::build(mesh);
+        let nonmanifold: std::collections::HashSet<_> = he.nonmanifold_edges().iter().copied().collect();
+        let mut out = Vec::new();
+        for h in (0..he.n_halfedges() as u32).step_by(2).map(HalfEdgeId) {
+            let (Some(f0), Some(f1)) = (he.face(h), he.face(he.twin(h))) else { continue };
+            let (u, v) = (he.origin(h), he.destination(h));
+            if mesh.face_arity(f0.idx()) != 3 || mesh.face_arity(f1.idx()) != 3 || f0 == f1 || nonmanifold.contains(&(u.min(v), u.max(v))) {
+                continue;
+            }
+            let (w, x) = (he.destination(he.next(h)), he.destination(he.next(he.twin(h))));
+            out.push(CandidatePair { f0: f0.0, f1: f1.0, u: u.0, v: v.0, w: w.0, x: x.0 });
+        }
+        out
+    }
+
+    proptest::proptest! {
+        /// Random soups of triangles and quads (boundaries, non-manifold and inconsistently
+        /// oriented edges all occur): the same candidates in the same order.
+        #[test]
+        fn candidates_match_the_halfedge_reference(
+            faces in proptest::collection::vec(proptest::collection::vec(0u32..10, 3..5), 0..30),
+        ) {
+            let positions = (0..10).map(|i| ql_mesh::nalgebra::Point3::new(f64::from(i), f64::from(i * i % 7), f64::from(i % 3))).collect();
+            let faces: Vec<Vec<u32>> = faces
+                .into_iter()
+                .map(|f| f.into_iter().fold(Vec::new(), |mut acc, v| { if !acc.contains(&v) { acc.push(v) } acc }))
+                .filter(|f| f.len() >= 3)
+                .collect();
+            let mesh = PolyMesh::new(positions, faces).unwrap();
+            proptest::prop_assert_eq!(candidate_pairs(&mesh), candidate_pairs_by_halfedges(&mesh));
+        }
+    }
 }

@@ -4,7 +4,8 @@
 //!
 //! `f_e`, the principal curvature direction at an edge's midpoint, is estimated from how the
 //! surface normal turns around the edge: take every face in the one-rings of the edge's two
-//! endpoints, project each unit face normal `n_f` onto the tangent plane at the edge (normal
+//! endpoints (each face with a corner at either endpoint, once, in face order; every fan of a
+//! non-manifold vertex counts), project each unit face normal `n_f` onto the tangent plane at the edge (normal
 //! `n_e`, the normalised sum of the two triangles' normals), and form the area-weighted 2 × 2
 //! covariance `C = Σ a_f p_f p_fᵀ / Σ a_f` of the projections `p_f = n_f − (n_f·n_e) n_e`. Normals
 //! turn fastest along the direction of maximum curvature, so the dominant eigenvector of `C` is
