@@ -305,9 +305,7 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
     let graph = Graph::new(mesh.n_faces(), candidates.iter().map(|c| (c.t0, c.t1, to_int(c.weight))).collect())?;
     let (matching, optimal) = match config.strategy {
         Strategy::Global => {
-            if std::env::var_os("QL_STATS").is_some() { eprintln!("graph {:.4}", t_matching_start.elapsed().as_secs_f64()); }
             let (m, duals) = max_weight_matching(&graph);
-            if std::env::var_os("QL_STATS").is_some() { eprintln!("mwm {:.4}", t_matching_start.elapsed().as_secs_f64()); }
             let optimal = if config.certify {
                 verify_optimal(&graph, &m, &duals)?;
                 Some(true)
