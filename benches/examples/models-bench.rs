@@ -118,23 +118,6 @@ fn main() -> Result<()> {
         (Ok(Ok(a)), Ok(Ok(b))) => a + b,
         _ => bail!("a decoding thread failed"),
     };
-    // The same model with its weights rounded to f16, as an exported model loads: the host
-    // decoder keeps them in f16 (half the bytes per step, the same logits).
-    let half_model = ql_models::round_to_half(model.clone());
-    let half_host = HostHourglass::new(&half_model.decoder);
-    let half_context = half_model.context(Tensor::<3>::from_data(TensorData::new(examples[0].points.clone(), [1, n_points, 6]), &device), None);
-    let half_run = |n: usize| -> Result<f64> {
-        let mut state = half_host.start(&half_context)?;
-        let start = Instant::now();
-        for t in 0..n {
-            let id = if t == 0 { vocab.bos() } else { examples[0].tokens[t % SEQ] };
-            let _ = half_host.step_masked(id, Some(masks[t % 3].as_slice()), &mut state)?;
-        }
-        Ok(n as f64 / start.elapsed().as_secs_f64())
-    };
-    let (half_matrices, all_matrices) = half_host.half_precision_matrices();
-    let host_f16_masked_tps = half_run(decode_tokens)?;
-    let host_f16_long_tps = half_run(long_tokens.min(half_host.max_tokens()))?;
     let start = Instant::now();
     let mut prefix = vec![i64::from(vocab.bos())];
     for t in 0..uncached_tokens {
@@ -165,9 +148,6 @@ fn main() -> Result<()> {
         "host_setup_s": host_setup_s,
         "long_tokens": long_tokens.min(host.max_tokens()),
         "decode_host_long_tokens_per_s": host_long_tps,
-        "decode_host_f16_masked_tokens_per_s": host_f16_masked_tps,
-        "decode_host_f16_long_tokens_per_s": host_f16_long_tps,
-        "host_f16_matrices": format!("{half_matrices}/{all_matrices}"),
         "uncached_tokens": uncached_tokens,
         "decode_uncached_tokens_per_s": uncached_tps,
     });

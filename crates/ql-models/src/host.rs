@@ -24,16 +24,6 @@
 //! Linear weights keep burn's `[d_in, d_out]` row-major layout, so `y = b + Σᵢ xᵢ·W[i, :]`
 //! streams each matrix once, four rows at a time. Keys and values are kept per head as
 //! `[tokens, head_dim]` rows.
-//!
-//! # Half-precision weights
-//!
-//! A step streams every weight matrix once (about 23 MB in `f32` for the tiny preset), which
-//! bounds it by memory bandwidth rather than arithmetic. A matrix whose every value is exactly
-//! an `f16` — any model exported by [`export_model`](crate::export_model) or loaded from such
-//! a file — is kept in `f16` and widened to `f32` a row segment at a time before the same
-//! multiply-adds: half the bytes, the same values, so the same logits bit for bit (the tests
-//! compare it with [`HostHourglass::new_f32`], which keeps every matrix in `f32`). A matrix
-//! with any value that `f16` cannot hold stays `f32`, so nothing is ever rounded.
 
 use crate::ModelError;
 use crate::hourglass::{DecoderContext, Hourglass, SHORTEN};
@@ -44,52 +34,19 @@ use burn::nn::{LayerNorm, Linear};
 /// burn's `LayerNormConfig` default, which every layer norm of the hourglass uses.
 const LAYER_NORM_EPS: f32 = 1e-5;
 
-/// A weight matrix on the host (see the module docs on half precision).
-#[derive(Clone, Debug)]
-enum HostWeights {
-    F32(Vec<f32>),
-    /// Every value exactly representable: the same matrix in half the bytes.
-    F16(Vec<half::f16>),
-}
-
-impl HostWeights {
-    fn new(values: Vec<f32>, allow_f16: bool) -> Self {
-        if allow_f16 && values.iter().all(|&w| half::f16::from_f32(w).to_f32() == w) {
-            Self::F16(values.iter().map(|&w| half::f16::from_f32(w)).collect())
-        } else {
-            Self::F32(values)
-        }
-    }
-}
-
 /// A linear layer with its weight `[n_in, n_out]` row-major, on the host.
 #[derive(Clone, Debug)]
 struct HostLinear {
-    weight: HostWeights,
+    weight: Vec<f32>,
     bias: Option<Vec<f32>>,
     n_in: usize,
     n_out: usize,
 }
 
 impl HostLinear {
-    fn new(linear: &Linear, allow_f16: bool) -> Self {
+    fn new(linear: &Linear) -> Self {
         let [n_in, n_out] = linear.weight.dims();
-        let weight = HostWeights::new(to_vec(linear.weight.val()), allow_f16);
-        Self { weight, bias: linear.bias.as_ref().map(|b| to_vec(b.val())), n_in, n_out }
-    }
-
-    /// Whether the weight is kept in half precision.
-    fn is_f16(&self) -> bool {
-        matches!(self.weight, HostWeights::F16(_))
-    }
-
-    /// `y += x · W[:, from..from + y.len()]`.
-    #[inline(always)]
-    fn accumulate(&self, from: usize, x: &[f32], y: &mut [f32]) {
-        match &self.weight {
-            HostWeights::F32(w) => columns(w, self.n_out, from, x, y),
-            HostWeights::F16(w) => columns_f16(w, self.n_out, from, x, y),
-        }
+        Self { weight: to_vec(linear.weight.val()), bias: linear.bias.as_ref().map(|b| to_vec(b.val())), n_in, n_out }
     }
 
     /// `y = x·W + b`.
@@ -100,7 +57,7 @@ impl HostLinear {
             Some(b) => y.copy_from_slice(b),
             None => y.fill(0.0),
         }
-        self.accumulate(0, x, y);
+        columns(&self.weight, self.n_out, 0, x, y);
     }
 
     /// [`HostLinear::forward`] for the outputs `mask` marks (all of them for `None`); the
@@ -124,7 +81,7 @@ impl HostLinear {
                 Some(b) => run.copy_from_slice(&b[start..end]),
                 None => run.fill(0.0),
             }
-            self.accumulate(start, x, run);
+            columns(&self.weight, self.n_out, start, x, run);
             start = end;
         }
     }
@@ -148,42 +105,6 @@ fn columns(weight: &[f32], n: usize, from: usize, x: &[f32], y: &mut [f32]) {
         let xi = x[i];
         for (yj, wj) in y.iter_mut().zip(row(i)) {
             *yj += xi * wj;
-        }
-    }
-}
-
-/// [`columns`] for a half-precision `W`: each group of four row segments is widened to `f32`
-/// (`CHUNK` columns at a time, with the CPU's conversion instructions where it has them) and
-/// then multiplied and added exactly as in [`columns`], so the result is the same bit for bit
-/// as [`columns`] on the widened matrix.
-#[inline(always)]
-fn columns_f16(weight: &[half::f16], n: usize, from: usize, x: &[f32], y: &mut [f32]) {
-    use half::slice::HalfFloatSliceExt;
-    const CHUNK: usize = 256;
-    let len = y.len();
-    let mut rows = [[0.0f32; CHUNK]; 4];
-    let quads = x.len() / 4;
-    for c0 in (0..len).step_by(CHUNK) {
-        let w = CHUNK.min(len - c0);
-        let yc = &mut y[c0..c0 + w];
-        for r in 0..quads {
-            let i = 4 * r;
-            for (k, row) in rows.iter_mut().enumerate() {
-                let start = (i + k) * n + from + c0;
-                weight[start..start + w].convert_to_f32_slice(&mut row[..w]);
-            }
-            let (x0, x1, x2, x3) = (x[i], x[i + 1], x[i + 2], x[i + 3]);
-            for ((((yj, a), b), c), d) in yc.iter_mut().zip(&rows[0][..w]).zip(&rows[1][..w]).zip(&rows[2][..w]).zip(&rows[3][..w]) {
-                *yj += x0 * a + x1 * b + x2 * c + x3 * d;
-            }
-        }
-        for i in 4 * quads..x.len() {
-            let start = i * n + from + c0;
-            weight[start..start + w].convert_to_f32_slice(&mut rows[0][..w]);
-            let xi = x[i];
-            for (yj, wj) in yc.iter_mut().zip(&rows[0][..w]) {
-                *yj += xi * wj;
-            }
         }
     }
 }
@@ -222,12 +143,12 @@ struct HostAttention {
 }
 
 impl HostAttention {
-    fn new(a: &Attention, f16: bool) -> Self {
+    fn new(a: &Attention) -> Self {
         Self {
-            query: HostLinear::new(&a.query, f16),
-            key: HostLinear::new(&a.key, f16),
-            value: HostLinear::new(&a.value, f16),
-            output: HostLinear::new(&a.output, f16),
+            query: HostLinear::new(&a.query),
+            key: HostLinear::new(&a.key),
+            value: HostLinear::new(&a.value),
+            output: HostLinear::new(&a.output),
         }
     }
 }
@@ -246,24 +167,19 @@ struct HostBlock {
 }
 
 impl HostBlock {
-    fn new(b: &Block, f16: bool) -> Self {
+    fn new(b: &Block) -> Self {
         Self {
             norm_self: HostNorm::new(&b.norm_self),
-            self_attention: HostAttention::new(&b.self_attention, f16),
+            self_attention: HostAttention::new(&b.self_attention),
             cross: b
                 .norm_cross
                 .as_ref()
                 .zip(b.cross_attention.as_ref())
-                .map(|(n, a)| (HostNorm::new(n), HostLinear::new(&a.query, f16), HostLinear::new(&a.output, f16))),
+                .map(|(n, a)| (HostNorm::new(n), HostLinear::new(&a.query), HostLinear::new(&a.output))),
             norm_ff: HostNorm::new(&b.norm_ff),
-            up: HostLinear::new(&b.feed_forward.up, f16),
-            down: HostLinear::new(&b.feed_forward.down, f16),
+            up: HostLinear::new(&b.feed_forward.up),
+            down: HostLinear::new(&b.feed_forward.down),
         }
-    }
-
-    fn linears(&self) -> impl Iterator<Item = &HostLinear> {
-        let a = &self.self_attention;
-        [&a.query, &a.key, &a.value, &a.output].into_iter().chain(self.cross.iter().flat_map(|(_, q, o)| [q, o])).chain([&self.up, &self.down])
     }
 }
 
@@ -341,33 +257,9 @@ impl HostState {
 }
 
 impl HostHourglass {
-    /// Reads `decoder`'s weights back to the host, each weight matrix in `f16` where that holds
-    /// it exactly (see the module docs).
+    /// Reads `decoder`'s weights back to the host.
     pub fn new(decoder: &Hourglass) -> Self {
-        Self::with_precision(decoder, true)
-    }
-
-    /// [`HostHourglass::new`] with every matrix in `f32`: the reference of the half-precision
-    /// storage.
-    pub fn new_f32(decoder: &Hourglass) -> Self {
-        Self::with_precision(decoder, false)
-    }
-
-    /// How many of the decoder's weight matrices are kept in `f16`, of how many.
-    pub fn half_precision_matrices(&self) -> (usize, usize) {
-        let all: Vec<&HostLinear> = self
-            .pre
-            .iter()
-            .chain(&self.short)
-            .chain(&self.post)
-            .flat_map(HostBlock::linears)
-            .chain([&self.shorten, &self.upsample, &self.head])
-            .collect();
-        (all.iter().filter(|l| l.is_f16()).count(), all.len())
-    }
-
-    fn with_precision(decoder: &Hourglass, f16: bool) -> Self {
-        let blocks = |bs: &[Block]| bs.iter().map(|b| HostBlock::new(b, f16)).collect();
+        let blocks = |bs: &[Block]| bs.iter().map(HostBlock::new).collect();
         let dh = decoder.head_dim();
         let max = decoder.max_tokens;
         Self {
@@ -377,12 +269,12 @@ impl HostHourglass {
             max_tokens: max,
             embedding: to_vec(decoder.embedding.weight.val()),
             pre: blocks(&decoder.pre),
-            shorten: HostLinear::new(&decoder.shorten, f16),
+            shorten: HostLinear::new(&decoder.shorten),
             short: blocks(&decoder.short),
-            upsample: HostLinear::new(&decoder.upsample, f16),
+            upsample: HostLinear::new(&decoder.upsample),
             post: blocks(&decoder.post),
             norm: HostNorm::new(&decoder.norm),
-            head: HostLinear::new(&decoder.head, f16),
+            head: HostLinear::new(&decoder.head),
             rope: Rope::tables(decoder.rope_theta, dh, 0..max),
             rope_short: Rope::tables(decoder.rope_theta, dh, 0..max.div_ceil(SHORTEN)),
             arch: pulp::Arch::new(),

@@ -55,7 +55,7 @@ pub use link::{LinkModel, LinkModelConfig};
 pub use pipeline::{Prediction, QuadLinkModel};
 pub use sample::{DecodePath, Generated, SamplerConfig, generate};
 pub use schedule::LrSchedule;
-pub use train::{AnchorTrainer, LinkTrainer, Progress, TrainConfig, export_model, load_anchor_model, load_link_model, round_to_half};
+pub use train::{AnchorTrainer, LinkTrainer, Progress, TrainConfig, export_model, load_anchor_model, load_link_model};
 pub use triplet::TripletSchedule;
 
 /// Reads a float tensor back to the host as `f32`s (row-major).

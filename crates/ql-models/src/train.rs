@@ -205,22 +205,6 @@ impl burn::module::ModuleMapper for CastFloats {
     }
 }
 
-/// Rounds every float parameter of `module` to the nearest 16-bit float, keeping its dtype: the
-/// weights a model exported with `half` loads with (so a model can be evaluated, or the host
-/// decoder's half-precision storage measured, without a round trip through a file).
-pub fn round_to_half<M: Module>(module: M) -> M {
-    struct RoundToHalf;
-    impl burn::module::ModuleMapper for RoundToHalf {
-        fn map_float<const D: usize>(&mut self, param: burn::module::Param<Tensor<D>>) -> burn::module::Param<Tensor<D>> {
-            param.map(|t| {
-                let dtype = t.dtype();
-                t.cast(burn::tensor::DType::F16).cast(dtype)
-            })
-        }
-    }
-    module.map(&mut RoundToHalf)
-}
-
 /// Writes a model-only copy of checkpoint `src` to `dst` (its `checkpoint.json`, `config.json`
 /// and weights; no optimiser state, so it cannot resume training), the weights stored as 16-bit
 /// floats when `half` (half the size; loading casts them back, see [`load_anchor_model`]).

@@ -128,29 +128,6 @@ fn host_decoding_matches_the_full_forward_pass() {
     assert!(host.start(&batch2).is_err(), "host decoding takes one sequence");
 }
 
-#[test]
-fn host_decoding_keeps_half_precision_weights_in_f16_with_the_same_logits() {
-    let device = device();
-    let vocab = Vocab::default();
-    let model = init_seeded(&device, 3, || small_config(vocab).init(&device));
-    // Weights straight from training are not all f16 values: every matrix stays f32.
-    let (half, total) = HostHourglass::new(&model.decoder).half_precision_matrices();
-    assert_eq!(half, 0, "{half} of {total} f32 matrices were narrowed");
-    let model = ql_models::round_to_half(model);
-    let context = model.context(points_tensor(&random_points(64, 4), &device), None);
-    let fast = HostHourglass::new(&model.decoder);
-    let reference = HostHourglass::new_f32(&model.decoder);
-    let (half, total) = fast.half_precision_matrices();
-    assert_eq!(half, total, "every matrix of a half-precision model is kept in f16");
-    assert_eq!(reference.half_precision_matrices().0, 0);
-    let (mut a, mut b) = (fast.start(&context).expect("batch 1"), reference.start(&context).expect("batch 1"));
-    for (t, &id) in random_tokens(23, vocab, 5).iter().enumerate() {
-        let x = fast.step(id as u32, &mut a).expect("in range").to_vec();
-        let y = reference.step(id as u32, &mut b).expect("in range");
-        assert!(x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits()), "token {t}: f16 storage changed a logit");
-    }
-}
-
 /// The four overfitting meshes: a cube, a 2×1×1 box, a hexagonal prism and a 6×3 torus, each
 /// normalised to [-1, 1]^3.
 fn four_meshes() -> Vec<(String, PolyMesh)> {
