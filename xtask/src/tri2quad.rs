@@ -139,14 +139,14 @@ pub fn run(args: &[&str]) -> Result<()> {
     );
     for size in &sizes {
         let (frequency, grid) = match size.as_str() {
-            "20k" => (32, "200,50"),
-            "200k" => (100, "632,158"),
-            "2m" => (316, "2000,500"),
+            "20k" => (32, "100,100"),
+            "200k" => (100, "316,316"),
+            "2m" => (316, "1000,1000"),
             other => bail!("unknown size `{other}` (20k, 200k or 2m)"),
         };
         let cases = [
             (format!("geodesic sphere F={frequency}"), vec!["geosphere".to_string(), "--frequency".into(), frequency.to_string()], false),
-            (format!("4:1 grid {grid} quads, random diagonals"), vec!["grid".into(), "--size".into(), "4,1".into(), "--segments".into(), grid.into()], true),
+            (format!("grid of {grid} 4:1 quads, random diagonals"), vec!["grid".into(), "--size".into(), "4,1".into(), "--segments".into(), grid.into()], true),
         ];
         for (k, (name, prim, has_truth)) in cases.iter().enumerate() {
             if only.is_some_and(|o| (o == "grid") != *has_truth) {

@@ -15,7 +15,7 @@ use ql_tri2quad::{Strategy, Tri2QuadConfig, tri_to_quad};
 
 fn tri2quad(c: &mut Criterion) {
     let sphere = geodesic_sphere(100).unwrap(); // 200,000 triangles
-    let quads = grid(&GridParams { size: [4.0, 1.0], segments: [632, 158] }).unwrap();
+    let quads = grid(&GridParams { size: [4.0, 1.0], segments: [316, 316] }).unwrap(); // 4:1 cells
     let grid_tris = split_quads(&quads, 1).unwrap(); // 199,712 triangles
     let global = Tri2QuadConfig::default();
     let greedy = Tri2QuadConfig { strategy: Strategy::Greedy, ..global };
