@@ -221,7 +221,7 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
         })
         .unzip();
     // Each candidate is independent: prefiltered and weighted in parallel, collected in
-    // half-edge order (so the result does not depend on the thread count).
+    // edge-table order (so the result does not depend on the thread count).
     enum Verdict {
         Keep(Candidate),
         Normals,
