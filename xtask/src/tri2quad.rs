@@ -7,106 +7,60 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 
+use ql_mesh::verify::corner_angles;
+use ql_mesh::{PolyMesh, opposite_edge_parallelism, read_mesh};
+
 use crate::bench::{build_quadlink, machine, python_env, quadlink, target_dir, update_section};
 
-/// Positions and faces of an OBJ (as written by `quadlink` or PyMeshLab).
-struct Obj {
-    positions: Vec<[f64; 3]>,
-    faces: Vec<Vec<usize>>,
+/// An OBJ written by `quadlink` or PyMeshLab, read once by ql-mesh's reader.
+fn read_obj(path: &Path) -> Result<PolyMesh> {
+    read_mesh(path).with_context(|| format!("reading {}", path.display()))
 }
 
-fn read_obj(path: &Path) -> Result<Obj> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut obj = Obj { positions: Vec::new(), faces: Vec::new() };
-    for line in text.lines() {
-        if let Some(rest) = line.strip_prefix("v ") {
-            let c: Vec<f64> = rest.split_whitespace().take(3).filter_map(|t| t.parse().ok()).collect();
-            if c.len() == 3 {
-                obj.positions.push([c[0], c[1], c[2]]);
-            }
-        } else if let Some(rest) = line.strip_prefix("f ") {
-            obj.faces.push(rest.split_whitespace().filter_map(|t| t.split('/').next()?.parse::<usize>().ok()).map(|i| i - 1).collect());
-        }
-    }
-    Ok(obj)
+/// Quads as sets of rounded corner positions, comparable across tools that renumber.
+fn quad_keys(mesh: &PolyMesh) -> HashSet<Vec<[i64; 3]>> {
+    mesh.faces()
+        .filter(|f| f.len() == 4)
+        .map(|f| {
+            let mut k: Vec<[i64; 3]> = f.iter().map(|&i| { let p = mesh.position(i); [p.x, p.y, p.z].map(|c| (c * 1e6).round() as i64) }).collect();
+            k.sort_unstable();
+            k
+        })
+        .collect()
 }
 
-impl Obj {
-    /// Quads as sets of rounded corner positions, comparable across tools that renumber.
-    fn quad_keys(&self) -> HashSet<Vec<[i64; 3]>> {
-        self.faces
-            .iter()
-            .filter(|f| f.len() == 4)
-            .map(|f| {
-                let mut k: Vec<[i64; 3]> = f.iter().map(|&i| self.positions[i].map(|c| (c * 1e6).round() as i64)).collect();
-                k.sort_unstable();
-                k
-            })
-            .collect()
-    }
-
-    fn quad_ratio(&self) -> f64 {
-        self.faces.iter().filter(|f| f.len() == 4).count() as f64 / self.faces.len().max(1) as f64
-    }
-
-    /// Mean over quads of the mean deviation of their corner angles from 90°, in degrees (0 for
-    /// rectangles; a 60°/120° rhombus scores 30). Lower is better: the quad quality that
-    /// opposite-edge parallelism cannot see (a parallelogram is parallel, not square).
-    fn angle_deviation(&self) -> f64 {
-        let (mut sum, mut n) = (0.0, 0);
-        for f in self.faces.iter().filter(|f| f.len() == 4) {
-            let p: Vec<[f64; 3]> = f.iter().map(|&i| self.positions[i]).collect();
-            let mut dev = 0.0;
-            for i in 0..4 {
-                let (a, b) = ([0, 1, 2].map(|k| p[(i + 3) % 4][k] - p[i][k]), [0, 1, 2].map(|k| p[(i + 1) % 4][k] - p[i][k]));
-                let dot: f64 = (0..3).map(|k| a[k] * b[k]).sum();
-                let cross = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
-                let angle = cross.iter().map(|x| x * x).sum::<f64>().sqrt().atan2(dot).to_degrees();
-                dev += (angle - 90.0).abs() / 4.0;
-            }
-            sum += dev;
-            n += 1;
-        }
-        sum / f64::from(n.max(1))
-    }
-
-    /// Opposite-edge parallelism, as `ql_mesh::opposite_edge_parallelism` defines it.
-    fn oep(&self) -> f64 {
-        let (mut sum, mut n) = (0.0, 0);
-        for f in self.faces.iter().filter(|f| f.len() == 4) {
-            let p: Vec<[f64; 3]> = f.iter().map(|&i| self.positions[i]).collect();
-            let e: Vec<[f64; 3]> = (0..4).map(|i| [0, 1, 2].map(|a| p[(i + 1) % 4][a] - p[i][a])).collect();
-            let cos = |a: [f64; 3], b: [f64; 3]| {
-                let d = (a.iter().map(|x| x * x).sum::<f64>() * b.iter().map(|x| x * x).sum::<f64>()).sqrt();
-                (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]).abs() / d
-            };
-            sum += 0.5 * (cos(e[0], e[2]) + cos(e[1], e[3]));
-            n += 1;
-        }
-        sum / f64::from(n.max(1))
-    }
+/// Quads as sorted vertex-index sets (for meshes that share the input's vertex numbering).
+fn quad_sets(mesh: &PolyMesh) -> HashSet<Vec<u32>> {
+    mesh.faces()
+        .filter(|f| f.len() == 4)
+        .map(|f| {
+            let mut f = f.to_vec();
+            f.sort_unstable();
+            f
+        })
+        .collect()
 }
 
+fn quad_ratio(mesh: &PolyMesh) -> f64 {
+    mesh.faces().filter(|f| f.len() == 4).count() as f64 / mesh.n_faces().max(1) as f64
+}
+
+/// Mean over quads of the mean deviation of their corner angles from 90°, in degrees (0 for
+/// rectangles; a 60°/120° rhombus scores 30). Lower is better: the quad quality that
+/// opposite-edge parallelism cannot see (a parallelogram is parallel, not square).
+fn angle_deviation(mesh: &PolyMesh) -> f64 {
+    let devs: Vec<f64> = (0..mesh.n_faces())
+        .filter(|&f| mesh.face_arity(f) == 4)
+        .map(|f| corner_angles(&mesh.face_positions(f)).iter().map(|a| (a.to_degrees() - 90.0).abs()).sum::<f64>() / 4.0)
+        .collect();
+    devs.iter().sum::<f64>() / devs.len().max(1) as f64
+}
 
 fn python(python: &Path, script: &str, args: &[&Path]) -> Result<String> {
     let script = crate::bench::root().join("benches/python").join(script);
     let out = std::process::Command::new(python).arg(&script).args(args).output()?;
     anyhow::ensure!(out.status.success(), "{} failed: {}", script.display(), String::from_utf8_lossy(&out.stderr));
     Ok(String::from_utf8(out.stdout)?)
-}
-
-/// Faces of an OBJ written by `quadlink`, as sorted vertex-index sets.
-fn face_sets(path: &Path, arity: usize) -> Result<HashSet<Vec<u64>>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut out = HashSet::new();
-    for line in text.lines().filter_map(|l| l.strip_prefix("f ")) {
-        let mut f: Vec<u64> = line.split_whitespace().map(|t| t.split('/').next().unwrap_or("0").parse().unwrap_or(0)).collect();
-        if f.len() == arity {
-            f.sort_unstable();
-            out.insert(f);
-        }
-    }
-    Ok(out)
 }
 
 /// A number from the report JSON (`"key": value`), as text.
@@ -178,13 +132,16 @@ pub fn run(args: &[&str]) -> Result<()> {
             // Phase times live under "phase_seconds" (whose "candidates" differs from the count).
             let phases = &json[json.find("\"phase_seconds\"").unwrap_or(0)..];
             let phase = |key: &str| field(phases, key).parse::<f64>().unwrap_or(f64::NAN);
-            let recovery = if *has_truth {
-                let (gt, got) = (face_sets(&truth, 4)?, face_sets(&output, 4)?);
-                format!("{:.4}", gt.intersection(&got).count() as f64 / gt.len() as f64)
-            } else {
-                "–".into()
-            };
+            // Each OBJ is read once: the ground truth, the input and our output.
+            let truth_mesh = if *has_truth { Some(read_obj(&truth)?) } else { None };
             let ours = read_obj(&output)?;
+            let recovery = match &truth_mesh {
+                Some(t) => {
+                    let gt = quad_sets(t);
+                    format!("{:.4}", gt.intersection(&quad_sets(&ours)).count() as f64 / gt.len() as f64)
+                }
+                None => "–".into(),
+            };
             let row = format!(
                 "| {name} | {} | {} / {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {wall:.2} | {:.4} | {:.4} | {:.2} | {recovery} | {} |\n",
                 field(&json, "input_triangles"),
@@ -197,7 +154,7 @@ pub fn run(args: &[&str]) -> Result<()> {
                 phase("candidates") + phase("weights") + phase("matching") + phase("output"),
                 num("quad_ratio"),
                 num("oep"),
-                ours.angle_deviation(),
+                angle_deviation(&ours),
                 field(&json, "optimal"),
             );
             print!("{row}");
@@ -208,29 +165,29 @@ pub fn run(args: &[&str]) -> Result<()> {
                 let json = python(py, "pymeshlab_tri2quad.py", &[&input, &pm_out])?;
                 let wall = start.elapsed().as_secs_f64();
                 let obj = read_obj(&pm_out)?;
-                let recovery = if *has_truth {
-                    // PyMeshLab keeps the input's vertices in order (it writes them with seven
-                    // decimals): then its quads compare by vertex index, as ours do. Only if
-                    // it renumbered are quads compared by rounded corner positions.
-                    let input_obj = read_obj(&input)?;
-                    let same_vertices = input_obj.positions.len() == obj.positions.len()
-                        && input_obj.positions.iter().zip(&obj.positions).all(|(a, b)| (0..3).all(|k| (a[k] - b[k]).abs() < 1e-6));
-                    if same_vertices {
-                        let (gt, got) = (face_sets(&truth, 4)?, face_sets(&pm_out, 4)?);
-                        format!("{:.4}", gt.intersection(&got).count() as f64 / gt.len() as f64)
-                    } else {
-                        let gt = read_obj(&truth)?.quad_keys();
-                        format!("{:.4} (by position)", gt.intersection(&obj.quad_keys()).count() as f64 / gt.len() as f64)
+                let recovery = match &truth_mesh {
+                    Some(t) => {
+                        // PyMeshLab keeps the input's vertices in order (it writes them with
+                        // seven decimals): then its quads compare by vertex index, as ours do.
+                        // Only if it renumbered are quads compared by rounded corner positions.
+                        let same_vertices = ours.n_vertices() == obj.n_vertices()
+                            && ours.positions().iter().zip(obj.positions()).all(|(a, b)| (a - b).amax() < 1e-6);
+                        if same_vertices {
+                            let gt = quad_sets(t);
+                            format!("{:.4}", gt.intersection(&quad_sets(&obj)).count() as f64 / gt.len() as f64)
+                        } else {
+                            let gt = quad_keys(t);
+                            format!("{:.4} (by position)", gt.intersection(&quad_keys(&obj)).count() as f64 / gt.len() as f64)
+                        }
                     }
-                } else {
-                    "–".into()
+                    None => "–".into(),
                 };
                 let row = format!(
                     "| ↳ PyMeshLab `meshing_tri_to_quad_dominant(level=2)` | | | | | | | {} (filter) | {wall:.2} | {:.4} | {:.4} | {:.2} | {recovery} | no (greedy) |\n",
                     field(&json, "seconds").parse::<f64>().map_or("?".into(), |s| format!("{s:.3}")),
-                    obj.quad_ratio(),
-                    obj.oep(),
-                    obj.angle_deviation(),
+                    quad_ratio(&obj),
+                    opposite_edge_parallelism(&obj).unwrap_or(f64::NAN),
+                    angle_deviation(&obj),
                 );
                 print!("{row}");
                 table.push_str(&row);

@@ -183,4 +183,21 @@ impl VertexFaces {
     pub fn faces(&self, v: u32) -> &[u32] {
         &self.faces[self.start[v as usize] as usize..self.start[v as usize + 1] as usize]
     }
+
+    /// The faces with a corner at `u` or at `v`, each once, ascending (a merge of the two
+    /// lists, without allocating).
+    pub fn faces_of_either(&self, u: u32, v: u32) -> impl Iterator<Item = u32> + '_ {
+        let (mut a, mut b) = (self.faces(u), self.faces(v));
+        std::iter::from_fn(move || {
+            let (next, rest_a, rest_b) = match (a.split_first(), b.split_first()) {
+                (Some((&x, ra)), Some((&y, rb))) if x == y => (x, ra, rb),
+                (Some((&x, ra)), Some((&y, _))) if x < y => (x, ra, b),
+                (_, Some((&y, rb))) => (y, a, rb),
+                (Some((&x, ra)), None) => (x, ra, b),
+                (None, None) => return None,
+            };
+            (a, b) = (rest_a, rest_b);
+            Some(next)
+        })
+    }
 }

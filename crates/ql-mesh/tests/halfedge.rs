@@ -201,5 +201,11 @@ proptest! {
             let expected: Vec<u32> = (0..mesh.n_faces() as u32).filter(|&f| mesh.face(f as usize).contains(&v)).collect();
             prop_assert_eq!(vf.faces(v), &expected[..]);
         }
+        for u in 0..mesh.n_vertices() as u32 {
+            for v in 0..mesh.n_vertices() as u32 {
+                let expected: Vec<u32> = (0..mesh.n_faces() as u32).filter(|&f| mesh.face(f as usize).iter().any(|&c| c == u || c == v)).collect();
+                prop_assert_eq!(vf.faces_of_either(u, v).collect::<Vec<_>>(), expected);
+            }
+        }
     }
 }

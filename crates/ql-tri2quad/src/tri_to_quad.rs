@@ -240,8 +240,8 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
                 if n0.dot(&n1) <= 0.0 {
                     return Verdict::Normals;
                 }
-                // h = u→v in triangle (u, v, w); its twin v→u in triangle (v, u, x). The quad
-                // u, x, v, w keeps both triangles' winding.
+                // u→v runs in triangle (u, v, w), v→u in (v, u, x): the quad u, x, v, w keeps
+                // both triangles' winding.
                 let quad = [u, x, v, w];
                 let pts = quad.map(|i| mesh.position(i));
                 let angles = match quad_check.check(&pts) {
@@ -254,30 +254,9 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
                 let edge_normal = (n0 + n1).normalize();
                 ring_normals.clear();
                 ring_areas.clear();
-                // The faces around u or v: a merge of the two ascending lists, each face once.
-                let (mut a, mut b) = (vertex_faces.faces(u), vertex_faces.faces(v));
-                loop {
-                    let f = match (a.first(), b.first()) {
-                        (Some(&x), Some(&y)) if x == y => {
-                            (a, b) = (&a[1..], &b[1..]);
-                            x
-                        }
-                        (Some(&x), Some(&y)) if x < y => {
-                            a = &a[1..];
-                            x
-                        }
-                        (_, Some(&y)) => {
-                            b = &b[1..];
-                            y
-                        }
-                        (Some(&x), None) => {
-                            a = &a[1..];
-                            x
-                        }
-                        (None, None) => break,
-                    } as usize;
-                    ring_normals.push(face_normals[f]);
-                    ring_areas.push(face_areas[f]);
+                for f in vertex_faces.faces_of_either(u, v) {
+                    ring_normals.push(face_normals[f as usize]);
+                    ring_areas.push(face_areas[f as usize]);
                 }
                 let principal = principal_direction(&edge_normal, ring_normals, ring_areas);
                 let dir = (mesh.position(v) - mesh.position(u)).normalize();

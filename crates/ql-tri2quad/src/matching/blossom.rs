@@ -531,7 +531,7 @@ impl Solver {
         }
         self.node[b].stamp = self.now;
         self.node[b].label = 1;
-        self.node[b].labelend = narrow(i64::from(self.node[bb as usize].labelend));
+        self.node[b].labelend = self.node[bb as usize].labelend;
         self.node[b].dual = 0;
         let root = self.node[bb as usize].tree_root;
         self.join_tree(b, root);
@@ -1167,11 +1167,10 @@ impl Solver {
                     // of high degree is rescanned only when it is (re)labelled, not once per
                     // event on one of its edges.
                     if let Some((v, p)) = self.edge_queue.pop() {
-                        if self.node[self.node[v as usize].inblossom as usize].label == 1 && self.scan_edge(v, p) {
-                            augmented = !self.persistent();
-                        }
-                        if augmented {
-                            break;
+                        // Heap mode only: an augmentation here has dissolved its two trees
+                        // already, and the search goes on.
+                        if self.node[self.node[v as usize].inblossom as usize].label == 1 {
+                            self.scan_edge(v, p);
                         }
                         continue;
                     }
