@@ -36,7 +36,7 @@ use serde_json::Value;
 use crate::bench::{build_quadlink, root};
 
 const USAGE: &str = "usage: cargo xtask data artist [--packages P,Q] [--source PKG:PATH]... [--limit N] [--debs DIR] [--reserved FILE]
-                        | data goldberg [--classes 100] [--test-classes 5] [--rotations 4]
+                        | data goldberg [--classes 100] [--test-classes 5] [--rotations 4] [--max-t 324]
                         | data primitives [--count 500]
        common: [--out DIR] [--force] [--jobs N] [--seed S] [--test-percent 5] [--min-faces 4] [--max-faces 5000]
                [--max-anchors 10000] [--min-diagonal 1e-3] [--allow-nonmanifold] [--quadlink BIN]";
@@ -73,6 +73,8 @@ struct Options {
     classes: usize,
     test_classes: usize,
     rotations: usize,
+    /// Largest Goldberg `T` (324, the paper's range; smaller for sequences a tiny model takes).
+    max_t: u32,
     count: usize,
 }
 
@@ -104,6 +106,7 @@ impl Options {
             classes: 100,
             test_classes: 5,
             rotations: 4,
+            max_t: 324,
             count: 500,
         };
         let mut it = args.iter();
@@ -132,6 +135,7 @@ impl Options {
                 "--classes" => o.classes = num(flag, value()?)?,
                 "--test-classes" => o.test_classes = num(flag, value()?)?,
                 "--rotations" => o.rotations = num(flag, value()?)?,
+                "--max-t" => o.max_t = num(flag, value()?)?,
                 "--count" => o.count = num(flag, value()?)?,
                 _ => bail!("unknown option `{flag}`\n{USAGE}"),
             }
@@ -722,14 +726,15 @@ pub(crate) fn parse_copyright(text: &str, hint: &str) -> (String, String) {
 // ---------------------------------------------------------------------------------------------
 // Goldberg polyhedra.
 
-/// The paper's classes: distinct `T = m² + mn + n²` in `[1, 324]`, the pair with the smallest
-/// `m` for each; `count` of them spread evenly by rank, always with the smallest and largest.
-pub(crate) fn goldberg_classes(count: usize) -> Vec<(u32, u32, u32)> {
+/// The paper's classes: distinct `T = m² + mn + n²` in `[1, max_t]` (the paper: 324), the pair
+/// with the smallest `m` for each; `count` of them spread evenly by rank, always with the
+/// smallest and largest.
+pub(crate) fn goldberg_classes(count: usize, max_t: u32) -> Vec<(u32, u32, u32)> {
     let mut by_t: BTreeMap<u32, (u32, u32)> = BTreeMap::new();
     for m in 1..=18u32 {
         for n in 0..=m {
             let t = m * m + m * n + n * n;
-            if t <= 324 {
+            if t <= max_t.min(324) {
                 by_t.entry(t).or_insert((m, n));
             }
         }
@@ -759,8 +764,8 @@ pub(crate) fn unseen_classes(n: usize, k: usize, seed: u64) -> Vec<usize> {
 }
 
 fn goldberg(opts: &Options) -> Result<()> {
-    let classes = goldberg_classes(opts.classes);
-    ensure!(classes.len() == opts.classes, "only {} distinct T exist in [1, 324], not {}", classes.len(), opts.classes);
+    let classes = goldberg_classes(opts.classes, opts.max_t);
+    ensure!(classes.len() == opts.classes, "only {} distinct T exist in [1, {}], not {}", classes.len(), opts.max_t.min(324), opts.classes);
     let unseen = unseen_classes(classes.len(), opts.test_classes, opts.seed);
     let mut sources = Vec::new();
     for (i, &(t, m, n)) in classes.iter().enumerate() {
@@ -982,13 +987,16 @@ mod tests {
 
     #[test]
     fn goldberg_classes_are_the_papers() {
-        let all = goldberg_classes(usize::MAX);
+        let all = goldberg_classes(usize::MAX, 324);
         assert!(all.len() >= 100, "{} distinct T", all.len());
         assert!(all.iter().all(|&(t, m, n)| t == m * m + m * n + n * n && n <= m && (1..=324).contains(&t)));
-        let c = goldberg_classes(100);
+        let c = goldberg_classes(100, 324);
         assert_eq!(c.len(), 100);
         assert_eq!((c[0].0, c[99].0), (1, 324));
         assert!(c.windows(2).all(|w| w[0].0 < w[1].0), "distinct and sorted");
+        // The small range a tiny model's context holds: every T up to 28.
+        let small: Vec<u32> = goldberg_classes(usize::MAX, 28).iter().map(|c| c.0).collect();
+        assert_eq!(small, [1, 3, 4, 7, 9, 12, 13, 16, 19, 21, 25, 27, 28]);
         let unseen = unseen_classes(100, 5, 0);
         assert_eq!(unseen.len(), 5);
         assert!(unseen.iter().all(|&i| i > 0 && i < 99));

@@ -151,11 +151,33 @@ pub fn run(args: &[&str]) -> Result<()> {
     let quad_dominant = by_id.values().filter(|f| f.get(6).and_then(|v| v.parse::<f64>().ok()).is_some_and(|qr| qr >= 0.7)).count();
     writeln!(md, "| **mean over the {counted} shapes with faces** | **{}** | **{}** | **{}** | **{}** | **{}** | | |", mean(0), mean(1), mean(2), mean(3), mean(4))?;
     std::fs::write(out.join("table1.csv"), &csv)?;
+    // The Goldberg experiment: per output, its arities and whether it is a valid polyhedron.
+    let goldberg: Vec<(&Row, &Value)> = rows.iter().zip(&reports).filter(|(row, _)| row.topology.is_some()).collect();
+    let mut goldberg_md = String::new();
+    if !goldberg.is_empty() {
+        let valid = goldberg.iter().filter(|(_, r)| r["goldberg"]["valid"] == true).count();
+        let closed = goldberg.iter().filter(|(_, r)| r["goldberg"]["closed_sphere"] == true).count();
+        writeln!(
+            goldberg_md,
+            "\n**Goldberg:** {valid} of {} outputs are valid Goldberg polyhedra of their T (12 pentagons, 10T − 10 hexagons, nothing else, closed, manifold, one component); \
+             {closed} are closed manifold spheres. Stage III used the hexagon-first, pentagon-next policy (`--arities 6,5`).\n",
+            goldberg.len()
+        )?;
+        goldberg_md.push_str("\n| shape | T | pentagons (12) | hexagons (10T − 10) | other faces | boundary edges | closed sphere | valid |\n|---|---|---|---|---|---|---|---|\n");
+        for (row, r) in &goldberg {
+            let g = &r["goldberg"];
+            writeln!(
+                goldberg_md,
+                "| {} | {} | {} | {} ({}) | {} | {} | {} | {} |",
+                row.id, g["t"], g["pentagons"], g["hexagons"], g["hexagons_expected"], g["other_faces"], g["boundary_edges"], g["closed_sphere"], g["valid"]
+            )?;
+        }
+    }
     let command = format!("cargo xtask eval {}", args.join(" "));
     let body = format!(
         "Model `{}`, {split} split of `{}` ({} shapes{}). {failed} of {} outputs had no face (no CD, HD, IoU for them; they count as failures, not as zeros); \
          {quad_dominant} of {} reach QR ≥ 0.7. Metrics in each reference mesh's [-1, 1]^3 frame, 100,000 samples, IoU on 128³ (`quadlink eval`). \
-         Sampling: seed {seed}, temperature {temperature}. Machine: {}. Command: `{command}`.\n\n{md}\n",
+         Sampling: seed {seed}, temperature {temperature}. Machine: {}. Command: `{command}`.\n\n{md}{goldberg_md}\n",
         model.display(),
         data.display(),
         rows.len(),

@@ -37,7 +37,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let ok = Command::new(&cargo).args(build).current_dir(root()).status()?.success();
     ensure!(ok, "building models-bench failed");
     let bin = target_dir().join(if dev { "debug" } else { "release" }).join("examples/models-bench");
-    let profile = if dev { "dev profile: dependencies at opt-level 2 with debug assertions, as `cargo test --workspace` builds them" } else { "release" };
+    let profile = if dev { "dev profile, as `cargo test --workspace` builds it: dependencies at opt-level 2 with debug assertions, except burn-flex and gemm, which run without them" } else { "release" };
     let mut rows = Vec::new();
     for backend in backends {
         // wgpu on lavapipe takes seconds per step; two timed steps keep the run in minutes.

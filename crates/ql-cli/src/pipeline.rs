@@ -107,6 +107,18 @@ pub fn print_report(r: &serde_json::Value) {
         if r["finished"] == true { "" } else { ", stopped at the length limit" }
     );
     println!("faces: {} ({} quads, {} triangles, {} other); QR {}; centroids assembled {}", r["faces"], r["quads"], r["triangles"], r["ngons"], f("quad_ratio"), f("recon_rate"));
+    if let Some(g) = r["goldberg"].as_object() {
+        println!(
+            "Goldberg T = {}: {} pentagons (12 expected), {} hexagons ({} expected), {} other faces; {}; {}",
+            g["t"],
+            g["pentagons"],
+            g["hexagons"],
+            g["hexagons_expected"],
+            g["other_faces"],
+            if g["closed_sphere"] == true { "closed, manifold, one component" } else { "not a closed manifold sphere" },
+            if g["valid"] == true { "a valid Goldberg polyhedron" } else { "not a valid Goldberg polyhedron" }
+        );
+    }
     if !r["cd"].is_null() {
         println!("against the input (normalised to [-1, 1]^3): CD {}, HD {}", f("cd"), f("hd"));
     }
@@ -175,6 +187,22 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         (None, None)
     };
     let s = mesh_stats(&unit_mesh);
+    // The Goldberg experiment's verdict, for a topology-conditioned run.
+    let goldberg = a.topology.map(|t| {
+        let g = ql_eval::goldberg_check(&unit_mesh);
+        json!({
+            "t": t,
+            "valid": g.is_goldberg(t),
+            "closed_sphere": g.is_closed_sphere(),
+            "pentagons": g.pentagons,
+            "hexagons": g.hexagons,
+            "hexagons_expected": (10 * u64::from(t)).saturating_sub(10),
+            "other_faces": g.other_faces,
+            "boundary_edges": g.boundary_edges,
+            "nonmanifold": g.nonmanifold,
+            "components": g.components,
+        })
+    });
     let report = json!({
         "input": name,
         "model": std::fs::canonicalize(&dir).unwrap_or_else(|_| dir.clone()).display().to_string(),
@@ -195,6 +223,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "seconds_stage_1": p.seconds[0],
         "seconds_stage_2": p.seconds[1],
         "seconds_stage_3": stage_3,
+        "goldberg": goldberg,
     });
     if unit_mesh.n_faces() == 0 {
         eprintln!("warning: stage III assembled no face from {} vertices and {} centroids", p.vertices.len(), p.centroids.len());

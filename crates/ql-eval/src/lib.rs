@@ -57,7 +57,7 @@ pub use error::{EvalError, Which};
 pub use evaluate::{EvalConfig, Evaluation, Normalize, Timings, evaluate, normalize_pair};
 pub use iou::{IouConfig, VolumeIou, volume_iou, volume_iou_naive};
 pub use quality::{Quality, Summary, quality};
-pub use topology::{EdgeFlow, edge_flow_continuity, opposite_edge_parallelism, quad_ratio};
+pub use topology::{EdgeFlow, GoldbergCheck, edge_flow_continuity, goldberg_check, opposite_edge_parallelism, quad_ratio};
 pub use winding::{WindingNumber, winding_number_naive};
 
 use ql_mesh::nalgebra::Point3;

@@ -107,3 +107,65 @@ pub fn edge_flow_continuity(mesh: &PolyMesh) -> EdgeFlow {
         n_quad_edges: n,
     }
 }
+
+/// The Goldberg experiment's verdict on a generated mesh: its face arities and whether it is a
+/// closed, manifold polyhedron of sphere topology, which together decide whether it is a valid
+/// Goldberg polyhedron of index `T` (12 pentagons, `10T − 10` hexagons, nothing else).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GoldbergCheck {
+    /// Five-sided faces.
+    pub pentagons: usize,
+    /// Six-sided faces.
+    pub hexagons: usize,
+    /// Faces of any other arity.
+    pub other_faces: usize,
+    /// Edges with one face side (or two running the same way: an orientation conflict).
+    pub boundary_edges: usize,
+    /// Edges with more than two face sides, plus vertices whose faces form more than one fan.
+    pub nonmanifold: usize,
+    /// Connected components (of faces).
+    pub components: usize,
+    /// `V − E + F` over the vertices that faces use.
+    pub euler_characteristic: i64,
+}
+
+impl GoldbergCheck {
+    /// Closed (no boundary or conflicting edge), manifold, one component, Euler characteristic 2.
+    pub fn is_closed_sphere(&self) -> bool {
+        self.boundary_edges == 0 && self.nonmanifold == 0 && self.components == 1 && self.euler_characteristic == 2
+    }
+
+    /// A valid Goldberg polyhedron of index `t`: a closed sphere of exactly 12 pentagons and
+    /// `10t − 10` hexagons.
+    pub fn is_goldberg(&self, t: u32) -> bool {
+        self.is_closed_sphere() && self.pentagons == 12 && self.other_faces == 0 && self.hexagons as u64 + 10 == 10 * u64::from(t)
+    }
+}
+
+/// Counts what [`GoldbergCheck`] needs. Unused vertices do not count (a generated mesh may keep
+/// anchors no face took).
+///
+/// ```
+/// use ql_eval::goldberg_check;
+/// use ql_mesh::generators::{goldberg, GoldbergParams};
+/// let gp = goldberg(&GoldbergParams { m: 2, n: 1 })?; // T = 7
+/// let check = goldberg_check(&gp);
+/// assert!(check.is_goldberg(7));
+/// assert!(!check.is_goldberg(9));
+/// # Ok::<(), ql_mesh::MeshError>(())
+/// ```
+pub fn goldberg_check(mesh: &PolyMesh) -> GoldbergCheck {
+    let arity = |k: usize| mesh.faces().filter(|f| f.len() == k).count();
+    let (pentagons, hexagons) = (arity(5), arity(6));
+    let stats = ql_mesh::mesh_stats(mesh);
+    let he = ql_mesh::HalfEdgeMesh::build(mesh);
+    GoldbergCheck {
+        pentagons,
+        hexagons,
+        other_faces: mesh.n_faces() - pentagons - hexagons,
+        boundary_edges: stats.boundary_edges + stats.orientation_conflicts,
+        nonmanifold: stats.nonmanifold_edges + he.nonmanifold_vertices().len(),
+        components: stats.components,
+        euler_characteristic: stats.euler_characteristic,
+    }
+}

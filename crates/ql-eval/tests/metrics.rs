@@ -4,13 +4,13 @@
 use ql_eval::{
     Bvh, ChamferConfig, EfrConfig, Estimator, EvalConfig, EvalError, FeatureKind, IouConfig,
     Normalize, Which, WindingNumber, chamfer_hausdorff, edge_flow_continuity, edge_flow_ratio,
-    evaluate, feature_lines, opposite_edge_parallelism, point_cloud_distance,
+    evaluate, feature_lines, goldberg_check, opposite_edge_parallelism, point_cloud_distance,
     point_cloud_distance_naive, point_surface_distance, quality, volume_iou, volume_iou_naive,
     winding_number_naive,
 };
 use ql_mesh::generators::{
-    BoxParams, CylinderParams, GridParams, TorusParams, box_mesh, cylinder, geodesic_sphere, grid,
-    split_quads, torus,
+    BoxParams, CylinderParams, GoldbergParams, GridParams, TorusParams, box_mesh, cylinder,
+    geodesic_sphere, goldberg, grid, split_quads, torus,
 };
 use ql_mesh::nalgebra::{Point3, Vector3};
 use ql_mesh::{PolyMesh, Rng, SampleConfig, sample_surface, triangulate_mesh};
@@ -569,4 +569,35 @@ fn thread_count_independence() {
         e
     };
     assert_eq!(run(1), run(3));
+}
+
+#[test]
+fn goldberg_check_accepts_every_small_goldberg_polyhedron_and_rejects_broken_ones() {
+    for (m, n) in [(1, 0), (1, 1), (2, 0), (2, 1), (3, 1), (4, 2)] {
+        let p = GoldbergParams { m, n };
+        let t = p.t() as u32;
+        let gp = goldberg(&p).unwrap();
+        let check = goldberg_check(&gp);
+        assert!(check.is_goldberg(t), "GP({m},{n}): {check:?}");
+        assert!(!check.is_goldberg(t + 1), "GP({m},{n}) is not of index {}", t + 1);
+
+        // One face missing: open, and one pentagon or hexagon short.
+        let faces: Vec<Vec<u32>> = gp.faces().skip(1).map(<[u32]>::to_vec).collect();
+        let open = goldberg_check(&PolyMesh::new(gp.positions().to_vec(), faces.clone()).unwrap());
+        assert!(open.boundary_edges > 0 && !open.is_closed_sphere() && !open.is_goldberg(t), "{open:?}");
+
+        // A second copy of the polyhedron: two components, twice the faces.
+        let nv = gp.n_vertices() as u32;
+        let mut twice: Vec<Vec<u32>> = gp.faces().map(<[u32]>::to_vec).collect();
+        twice.extend(gp.faces().map(|f| f.iter().map(|&v| v + nv).collect::<Vec<u32>>()));
+        let positions: Vec<_> = gp.positions().iter().chain(gp.positions()).copied().collect();
+        let two = goldberg_check(&PolyMesh::new(positions, twice).unwrap());
+        assert_eq!((two.components, two.pentagons), (2, 24));
+        assert!(!two.is_goldberg(t));
+    }
+    // Closed and spherical, but not made of pentagons and hexagons: a box.
+    let b = goldberg_check(&unit_box([1, 1, 1]));
+    assert!(b.is_closed_sphere());
+    assert_eq!((b.pentagons, b.hexagons, b.other_faces), (0, 0, 6));
+    assert!(!b.is_goldberg(1));
 }

@@ -370,9 +370,9 @@ impl HostHourglass {
             return Err(ModelError::Config(format!("a mask of {} flags for a vocabulary of {}", mask.len(), self.vocab)));
         }
         // Everything below is inlined into one function compiled for the best instruction set
-        // this CPU has (AVX2 and FMA registers where present); the arithmetic, and so the
+        // this CPU has (AVX-512 or AVX2 registers where present); the arithmetic, and so the
         // result, is the same on every one.
-        self.arch.dispatch(|| self.step_inline(token, allowed, state))?;
+        self.arch.dispatch(Step { decoder: self, token, allowed, state })?;
         Ok(&state.logits)
     }
 
@@ -458,6 +458,27 @@ impl HostHourglass {
         }
         block.down.forward(hidden, &mut sc.out);
         add(x, &sc.out);
+    }
+}
+
+/// One [`HostHourglass::step_inline`] as a [`pulp::WithSimd`] operation. A closure would do,
+/// but its body is a function of its own that LLVM need not inline into the dispatched
+/// function, and then it runs as baseline SSE2 code (measured: 322 against 1,000 tokens/s here
+/// once burn's kernels had left AVX-512 state behind). `with_simd` and everything it calls are
+/// `#[inline(always)]`, so the whole step is compiled inside the dispatched function.
+struct Step<'a> {
+    decoder: &'a HostHourglass,
+    token: u32,
+    allowed: Option<&'a [bool]>,
+    state: &'a mut HostState,
+}
+
+impl pulp::WithSimd for Step<'_> {
+    type Output = Result<(), ModelError>;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
+        self.decoder.step_inline(self.token, self.allowed, self.state)
     }
 }
 
