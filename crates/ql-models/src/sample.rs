@@ -153,11 +153,17 @@ fn full_logits(model: &AnchorModel, context: &crate::hourglass::DecoderContext, 
 ///
 /// # Errors
 /// [`ModelError::Token`] if the decoded sequence is rejected (which the grammar prevents);
-/// [`ModelError::Config`] for a model whose vocabulary does not match `vocab`.
+/// [`ModelError::Config`] for a model whose vocabulary does not match `vocab`, and for a
+/// topology given to a model without topology conditioning or missing for one with it.
 pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, vocab: Vocab, config: &SamplerConfig, device: &Device) -> Result<Generated, ModelError> {
     let v = vocab.size() as usize;
     if model.decoder.vocab_size() != v {
         return Err(ModelError::Config(format!("the model has {} tokens, the vocabulary {v}", model.decoder.vocab_size())));
+    }
+    match (model.topology.is_some(), topology.is_some()) {
+        (true, false) => return Err(ModelError::Config("this model is topology-conditioned (the Goldberg experiment): it needs a Goldberg index T".into())),
+        (false, true) => return Err(ModelError::Config("this model has no topology conditioning: a Goldberg index T does not apply to it".into())),
+        _ => {}
     }
     let max_tokens = config.max_tokens.unwrap_or(model.decoder.max_tokens()).min(model.decoder.max_tokens());
     // <bos>, 3 per point, <sep> <pad> <pad>, <eos>.

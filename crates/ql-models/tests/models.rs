@@ -294,6 +294,15 @@ fn topology_conditioning_and_sampled_queries_shape_the_context() {
     let a = to_vec(model.forward(points.clone(), Some(t(12.0 / 500.0)), tokens.clone()));
     let b = to_vec(model.forward(points.clone(), Some(t(300.0 / 500.0)), tokens));
     assert!(max_abs_diff(&a, &b) > 1e-5, "the topology input must reach the logits");
+    // Sampling refuses a missing T for this model, and a T for a model without conditioning.
+    let cloud = random_points(64, 3);
+    let sampler = SamplerConfig::greedy().with_max_tokens(Some(12));
+    let missing = generate(&model, &cloud, None, vocab, &sampler, &device);
+    assert!(matches!(&missing, Err(ModelError::Config(m)) if m.contains("needs a Goldberg index")), "{missing:?}");
+    assert!(generate(&model, &cloud, Some(12.0 / 500.0), vocab, &sampler, &device).is_ok());
+    let plain = init_seeded(&device, 17, || small_config(vocab).init(&device));
+    let extra = generate(&plain, &cloud, Some(12.0 / 500.0), vocab, &sampler, &device);
+    assert!(matches!(&extra, Err(ModelError::Config(m)) if m.contains("no topology conditioning")), "{extra:?}");
 
     // The adaptive encoder: one output token per given query index.
     let encoder = init_seeded(&device, 18, || PointEncoderConfig::new(32, 8, 2, 64, 1, 64).with_queries(ql_models::QueryMode::Sampled).init(&device));
