@@ -128,6 +128,9 @@ pub fn run(args: &[&str]) -> Result<()> {
     let mut md = String::from("| shape | CD ↓ | HD ↓ | IoU ↑ | QR ↑ | EFR ↑ | faces (quads / triangles) | anchors (vertices + centroids) |\n|---|---|---|---|---|---|---|---|\n");
     let mut sums = [0.0f64; 5];
     let mut counted = 0usize;
+    // EFR is undefined for a reference without feature lines (a Goldberg polyhedron's corners
+    // are all alike): its mean is over the shapes that have it.
+    let mut efr_counted = 0usize;
     for (row, r) in rows.iter().zip(&reports) {
         let cells = by_id.get(&row.id).map(|f| (3..8).map(|k| f.get(k).cloned().unwrap_or_default()).collect::<Vec<_>>()).unwrap_or_else(|| vec![String::new(); 5]);
         let values: Vec<Option<f64>> = cells.iter().map(|c| c.parse().ok()).collect();
@@ -136,6 +139,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             for (s, v) in sums.iter_mut().zip(&values) {
                 *s += v.unwrap_or(0.0);
             }
+            efr_counted += usize::from(values[4].is_some());
         }
         let u = |k: &str| r[k].to_string();
         writeln!(csv, "{},{},{},{},{},{},{},{},{},{}", row.id, cells.join(","), u("faces"), u("quads"), u("triangles"), u("vertices"), u("centroids"), u("tokens"), u("finished"), u("recon_rate"))?;
@@ -146,7 +150,10 @@ pub fn run(args: &[&str]) -> Result<()> {
             row.id, f(values[0]), f(values[1]), f(values[2]), f(values[3]), f(values[4]), u("faces"), u("quads"), u("triangles"), u("vertices"), u("centroids")
         )?;
     }
-    let mean = |k: usize| if counted > 0 { format!("{:.4}", sums[k] / counted as f64) } else { "–".into() };
+    let mean = |k: usize| {
+        let n = if k == 4 { efr_counted } else { counted };
+        if n > 0 { format!("{:.4}", sums[k] / n as f64) } else { "–".into() }
+    };
     let failed = rows.len() - counted;
     let quad_dominant = by_id.values().filter(|f| f.get(6).and_then(|v| v.parse::<f64>().ok()).is_some_and(|qr| qr >= 0.7)).count();
     writeln!(md, "| **mean over the {counted} shapes with faces** | **{}** | **{}** | **{}** | **{}** | **{}** | | |", mean(0), mean(1), mean(2), mean(3), mean(4))?;

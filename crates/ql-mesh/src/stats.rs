@@ -74,7 +74,7 @@ pub fn mesh_stats(mesh: &PolyMesh) -> MeshStats {
     let mut parent: Vec<u32> = (0..n as u32).collect();
     let mut used = vec![false; n];
     for face in mesh.faces() {
-        let root = find(&mut parent, face[0]);
+        let mut root = find(&mut parent, face[0]);
         used[face[0] as usize] = true;
         for &v in &face[1..] {
             used[v as usize] = true;
@@ -83,6 +83,9 @@ pub fn mesh_stats(mesh: &PolyMesh) -> MeshStats {
                 // Union towards the smaller index keeps the structure deterministic.
                 let (lo, hi) = if r < root { (r, root) } else { (root, r) };
                 parent[hi as usize] = lo;
+                // The merged set's root; keeping the old one would let a later union overwrite
+                // its parent link and split the face's vertices again.
+                root = lo;
             }
         }
     }
@@ -117,4 +120,66 @@ fn find(parent: &mut [u32], mut v: u32) -> u32 {
         v = grand;
     }
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Point3;
+    use proptest::prelude::*;
+
+    fn soup(n: usize, faces: Vec<Vec<u32>>) -> PolyMesh {
+        PolyMesh::new((0..n).map(|i| Point3::new(i as f64, (i * i) as f64, 0.5 * i as f64)).collect(), faces).unwrap()
+    }
+
+    /// Components by breadth-first search over faces that share a vertex (the reference).
+    fn components_naive(mesh: &PolyMesh) -> usize {
+        let faces: Vec<&[u32]> = mesh.faces().collect();
+        let mut seen = vec![false; faces.len()];
+        let mut count = 0;
+        for start in 0..faces.len() {
+            if seen[start] {
+                continue;
+            }
+            count += 1;
+            seen[start] = true;
+            let mut stack = vec![start];
+            while let Some(f) = stack.pop() {
+                for (g, other) in faces.iter().enumerate() {
+                    if !seen[g] && other.iter().any(|v| faces[f].contains(v)) {
+                        seen[g] = true;
+                        stack.push(g);
+                    }
+                }
+            }
+        }
+        count
+    }
+
+    #[test]
+    fn a_face_joining_two_lower_sets_is_one_component() {
+        // Face 2 meets the set rooted at 3 and then vertices 1 and 0, both below that root: the
+        // second union must not undo the first (it did, and reported two components).
+        let m = soup(6, vec![vec![3, 4, 5], vec![5, 1, 0]]);
+        let s = mesh_stats(&m);
+        assert_eq!((s.components, s.isolated_vertices), (1, 1));
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+        #[test]
+        fn components_match_a_search_over_faces(
+            n in 3usize..24,
+            raw in proptest::collection::vec((0u32..24, 0u32..24, 0u32..24), 1..16),
+        ) {
+            let faces: Vec<Vec<u32>> = raw
+                .into_iter()
+                .map(|(a, b, c)| vec![a % n as u32, b % n as u32, c % n as u32])
+                .filter(|f| f[0] != f[1] && f[1] != f[2] && f[0] != f[2])
+                .collect();
+            prop_assume!(!faces.is_empty());
+            let m = soup(n, faces);
+            prop_assert_eq!(mesh_stats(&m).components, components_naive(&m));
+        }
+    }
 }
