@@ -155,8 +155,14 @@ impl GoldbergCheck {
 /// # Ok::<(), ql_mesh::MeshError>(())
 /// ```
 pub fn goldberg_check(mesh: &PolyMesh) -> GoldbergCheck {
-    let arity = |k: usize| mesh.faces().filter(|f| f.len() == k).count();
-    let (pentagons, hexagons) = (arity(5), arity(6));
+    let (mut pentagons, mut hexagons) = (0, 0);
+    for face in mesh.faces() {
+        match face.len() {
+            5 => pentagons += 1,
+            6 => hexagons += 1,
+            _ => {}
+        }
+    }
     let stats = ql_mesh::mesh_stats(mesh);
     let he = ql_mesh::HalfEdgeMesh::build(mesh);
     GoldbergCheck {

@@ -463,9 +463,10 @@ impl HostHourglass {
 
 /// One [`HostHourglass::step_inline`] as a [`pulp::WithSimd`] operation. A closure would do,
 /// but its body is a function of its own that LLVM need not inline into the dispatched
-/// function, and then it runs as baseline SSE2 code (measured: 322 against 1,000 tokens/s here
-/// once burn's kernels had left AVX-512 state behind). `with_simd` and everything it calls are
-/// `#[inline(always)]`, so the whole step is compiled inside the dispatched function.
+/// function, and then it runs as baseline SSE2 code: `perf annotate` showed `mulps %xmm` in the
+/// hot loop, and the same binary decoded 176–194 tokens/s that way against 363–482 with this
+/// struct (docs/BENCHMARKS.md). `with_simd` and everything it calls are `#[inline(always)]`, so
+/// the whole step is compiled inside the dispatched function.
 struct Step<'a> {
     decoder: &'a HostHourglass,
     token: u32,
