@@ -1,9 +1,9 @@
 //! Geometric verification of candidate polygons, shared by the Tri-to-Quad prefilter and
 //! Stage III face assembly (the QuadLink paper uses the same criteria for both).
 
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 
-use crate::geometry::{is_convex, is_convex_about, newell_normal, normal_angle, unit_normal, vertex_centroid};
+use crate::geometry::{is_convex, is_convex_about, normal_angle, unit_normal, vertex_centroid};
 
 /// Angles within this many degrees of a threshold count as on it: a corner that is exactly
 /// 30° by construction (the fan of a 12-gon cap) comes out of floating point as 29.99999999999°
@@ -186,9 +186,18 @@ impl QuadCheck {
         if (0..4).any(|i| quad[i] == quad[(i + 1) % 4]) {
             return Err(Rejection::Degenerate);
         }
+        // The cross product at each corner, `(p₊ − p) × (p₋ − p)` exactly as [`corner_angle`]
+        // forms it, gives the corner angle and, as the normal of the triangle that corner cuts
+        // off, the diagonal splits: corners 1 and 3 cut the split along 0–2 (triangles 0,1,2 and
+        // 2,3,0), corners 0 and 2 the split along 1–3. In exact arithmetic these equal the
+        // triangles' Newell normals; they are computed once instead of six times.
         let mut angles = [0.0; 4];
+        let mut crosses = [Vector3::zeros(); 4];
         for (corner, angle) in angles.iter_mut().enumerate() {
-            *angle = corner_angle(quad, corner);
+            let to_prev = quad[(corner + 3) % 4] - quad[corner];
+            let to_next = quad[(corner + 1) % 4] - quad[corner];
+            crosses[corner] = to_next.cross(&to_prev);
+            *angle = crosses[corner].norm().atan2(to_next.dot(&to_prev));
             let degrees = angle.to_degrees();
             if !(check.angle_min_deg - ANGLE_EPS_DEG..=check.angle_max_deg + ANGLE_EPS_DEG).contains(&degrees) {
                 return Err(Rejection::Angle { corner, degrees });
@@ -197,13 +206,11 @@ impl QuadCheck {
         if !is_convex_about(quad, &normal) {
             return Err(Rejection::NotConvex);
         }
-        // The splits along corners 0–2 and 1–3, each as its two triangles' Newell normals
-        // (unnormalised). Any degenerate one rejects the quad before a fold is compared.
-        let [a, b, c, d] = *quad;
-        let splits = [([a, b, c], [a, c, d]), ([a, b, d], [b, c, d])].map(|(t0, t1)| (newell_normal(&t0), newell_normal(&t1)));
-        if splits.iter().any(|(n0, n1)| !(n0.norm() > f64::MIN_POSITIVE && n1.norm() > f64::MIN_POSITIVE)) {
+        // Any degenerate split triangle rejects the quad before a fold is compared.
+        if !crosses.iter().all(|c| c.norm() > f64::MIN_POSITIVE) {
             return Err(Rejection::Degenerate);
         }
+        let splits = [(crosses[1], crosses[3]), (crosses[0], crosses[2])];
         if let Some((cos_t, sin_t)) = self.fold_limit {
             for (diagonal, (n0, n1)) in splits.iter().enumerate() {
                 let (cos, sin) = (n0.dot(n1), n0.cross(n1).norm());
@@ -232,8 +239,8 @@ mod tests {
         let h = (0.5f64).sqrt();
         // Corner 1 rotated about the diagonal (0,0)-(1,1) by `fold`.
         let mid = Point3::new(0.5, 0.5, 0.0);
-        let away = nalgebra::Vector3::new(0.5, -0.5, 0.0).normalize();
-        let up = nalgebra::Vector3::z();
+        let away = Vector3::new(0.5, -0.5, 0.0).normalize();
+        let up = Vector3::z();
         let p1 = mid + (away * fold.cos() + up * fold.sin()) * h;
         let q = [Point3::new(0.0, 0.0, 0.0), p1, Point3::new(1.0, 1.0, 0.0), Point3::new(0.0, 1.0, 0.0)];
         let folds = diagonal_dihedrals(&q).unwrap();

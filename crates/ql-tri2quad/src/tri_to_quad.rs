@@ -9,7 +9,7 @@ use ql_mesh::{PolyMesh, newell_normal};
 use rayon::prelude::*;
 
 use crate::matching::{Graph, greedy_matching, max_weight_matching, verify_optimal};
-use crate::weights::{principal_direction, q_align, q_angle_of};
+use crate::weights::{NormalMoments, principal_direction, principal_direction_of_moments, q_align, q_angle_of};
 use crate::Tri2QuadError;
 
 /// Weights are rounded to this grid before matching: `w_int = 2 · round(w · 2^20)` (even, so the
@@ -153,11 +153,136 @@ fn candidate_pairs(mesh: &PolyMesh) -> Vec<CandidatePair> {
         .collect()
 }
 
+#[derive(Debug)]
 struct Candidate {
     t0: u32,
     t1: u32,
     quad: [u32; 4],
     weight: f64,
+}
+
+/// A face's unit Newell normal (zero if degenerate) and area, read together.
+#[derive(Clone, Copy, Debug)]
+struct FaceFrame {
+    normal: Vector3<f64>,
+    area: f64,
+}
+
+/// A vertex's one-ring: the [`NormalMoments`] of its faces, and whether they are all
+/// triangles (only then is an edge's ring its endpoints' rings less the edge's two triangles).
+#[derive(Clone, Copy, Debug)]
+struct VertexRing {
+    moments: NormalMoments,
+    triangles_only: bool,
+}
+
+/// How the one-ring PCA of `Q_align` gathers its faces.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RingPca {
+    /// The endpoints' moments, less the edge's two triangles: two vertex reads per candidate
+    /// instead of a dozen faces (the operator's path). Face by face where a ring holds a polygon.
+    Moments,
+    /// Face by face, as the definition reads: the reference the tests compare with.
+    #[cfg_attr(not(test), allow(dead_code))]
+    Faces,
+}
+
+/// The verdict of the prefilter on one candidate.
+#[derive(Debug)]
+enum Verdict {
+    Keep(Candidate),
+    Normals,
+    Degenerate,
+    Angle,
+    Convexity,
+    Dihedral,
+}
+
+/// Prefilters and weighs every candidate (steps 2 and 3), in parallel, collected in candidate
+/// order (so the result does not depend on the thread count). Returns the face frames too.
+fn weigh(mesh: &PolyMesh, pairs: &[CandidatePair], config: &Tri2QuadConfig, pca: RingPca) -> (Vec<FaceFrame>, Vec<Verdict>) {
+    let vertex_faces = VertexFaces::build(mesh);
+    let quad_check = QuadCheck::new(&config.check);
+    let faces: Vec<FaceFrame> = (0..mesh.n_faces())
+        .into_par_iter()
+        .with_min_len(4096)
+        .map(|f| {
+            let face = mesh.face(f);
+            let n = if let &[a, b, c] = face {
+                newell_normal(&[a, b, c].map(|i| mesh.position(i)))
+            } else {
+                newell_normal(&mesh.face_positions(f))
+            };
+            let len = n.norm();
+            FaceFrame { normal: if len > f64::MIN_POSITIVE { n / len } else { Vector3::zeros() }, area: 0.5 * len }
+        })
+        .collect();
+    // Each vertex's faces are summed in ascending order, so the moments are deterministic.
+    let rings: Vec<VertexRing> = match pca {
+        RingPca::Faces => Vec::new(),
+        RingPca::Moments => (0..mesh.n_vertices() as u32)
+            .into_par_iter()
+            .with_min_len(4096)
+            .map(|v| {
+                let mut ring = VertexRing { moments: NormalMoments::default(), triangles_only: true };
+                for &f in vertex_faces.faces(v) {
+                    let face = &faces[f as usize];
+                    ring.moments.add_scaled(&NormalMoments::of_face(&face.normal, face.area), 1.0);
+                    ring.triangles_only &= mesh.face_arity(f as usize) == 3;
+                }
+                ring
+            })
+            .collect(),
+    };
+    let verdicts = pairs
+        .par_iter()
+        .with_min_len(1024)
+        .map_init(
+            || (Vec::new(), Vec::new()),
+            |(ring_normals, ring_areas), &CandidatePair { f0, f1, u, v, w, x }| {
+                let (t0, t1) = (faces[f0 as usize], faces[f1 as usize]);
+                if t0.normal.dot(&t1.normal) <= 0.0 {
+                    return Verdict::Normals;
+                }
+                // u→v runs in triangle (u, v, w), v→u in (v, u, x): the quad u, x, v, w keeps
+                // both triangles' winding.
+                let quad = [u, x, v, w];
+                let pts = quad.map(|i| mesh.position(i));
+                let angles = match quad_check.check(&pts) {
+                    Ok(angles) => angles,
+                    Err(Rejection::Degenerate) => return Verdict::Degenerate,
+                    Err(Rejection::Angle { .. }) => return Verdict::Angle,
+                    Err(Rejection::NotConvex) => return Verdict::Convexity,
+                    Err(Rejection::Dihedral { .. } | Rejection::NonPlanar { .. }) => return Verdict::Dihedral,
+                };
+                let edge_normal = (t0.normal + t1.normal).normalize();
+                let principal = match (pca, rings.get(u as usize), rings.get(v as usize)) {
+                    (RingPca::Moments, Some(ru), Some(rv)) if ru.triangles_only && rv.triangles_only => {
+                        // Faces with corners at both u and v are, in triangle rings, exactly the
+                        // edge's two triangles: counted twice in the sum, once in the ring.
+                        let mut m = ru.moments;
+                        m.add_scaled(&rv.moments, 1.0);
+                        m.add_scaled(&NormalMoments::of_face(&t0.normal, t0.area), -1.0);
+                        m.add_scaled(&NormalMoments::of_face(&t1.normal, t1.area), -1.0);
+                        principal_direction_of_moments(&edge_normal, &m)
+                    }
+                    _ => {
+                        ring_normals.clear();
+                        ring_areas.clear();
+                        for f in vertex_faces.faces_of_either(u, v) {
+                            ring_normals.push(faces[f as usize].normal);
+                            ring_areas.push(faces[f as usize].area);
+                        }
+                        principal_direction(&edge_normal, ring_normals, ring_areas)
+                    }
+                };
+                let dir = (mesh.position(v) - mesh.position(u)).normalize();
+                let weight = config.alpha_angle * q_angle_of(&angles) + config.alpha_align * q_align(&dir, principal);
+                Verdict::Keep(Candidate { t0: f0, t1: f1, quad, weight })
+            },
+        )
+        .collect();
+    (faces, verdicts)
 }
 
 /// Merges pairs of adjacent triangles into quads (the paper's Tri-to-Quad operator).
@@ -204,67 +329,7 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
     let t_candidates = t_start.elapsed().as_secs_f64();
 
     let t_weights_start = Instant::now();
-    let vertex_faces = VertexFaces::build(mesh);
-    let quad_check = QuadCheck::new(&config.check);
-    // Unit normal and area of every face, from one Newell normal each.
-    let (face_normals, face_areas): (Vec<Vector3<f64>>, Vec<f64>) = (0..mesh.n_faces())
-        .into_par_iter()
-        .map(|f| {
-            let face = mesh.face(f);
-            let n = if let &[a, b, c] = face {
-                newell_normal(&[a, b, c].map(|i| mesh.position(i)))
-            } else {
-                newell_normal(&mesh.face_positions(f))
-            };
-            let len = n.norm();
-            (if len > f64::MIN_POSITIVE { n / len } else { Vector3::zeros() }, 0.5 * len)
-        })
-        .unzip();
-    // Each candidate is independent: prefiltered and weighted in parallel, collected in
-    // edge-table order (so the result does not depend on the thread count).
-    enum Verdict {
-        Keep(Candidate),
-        Normals,
-        Degenerate,
-        Angle,
-        Convexity,
-        Dihedral,
-    }
-    let verdicts: Vec<Verdict> = pairs
-        .par_iter()
-        .with_min_len(1024)
-        .map_init(
-            || (Vec::new(), Vec::new()),
-            |(ring_normals, ring_areas), &CandidatePair { f0, f1, u, v, w, x }| {
-                let (n0, n1) = (face_normals[f0 as usize], face_normals[f1 as usize]);
-                if n0.dot(&n1) <= 0.0 {
-                    return Verdict::Normals;
-                }
-                // u→v runs in triangle (u, v, w), v→u in (v, u, x): the quad u, x, v, w keeps
-                // both triangles' winding.
-                let quad = [u, x, v, w];
-                let pts = quad.map(|i| mesh.position(i));
-                let angles = match quad_check.check(&pts) {
-                    Ok(angles) => angles,
-                    Err(Rejection::Degenerate) => return Verdict::Degenerate,
-                    Err(Rejection::Angle { .. }) => return Verdict::Angle,
-                    Err(Rejection::NotConvex) => return Verdict::Convexity,
-                    Err(Rejection::Dihedral { .. } | Rejection::NonPlanar { .. }) => return Verdict::Dihedral,
-                };
-                let edge_normal = (n0 + n1).normalize();
-                ring_normals.clear();
-                ring_areas.clear();
-                for f in vertex_faces.faces_of_either(u, v) {
-                    ring_normals.push(face_normals[f as usize]);
-                    ring_areas.push(face_areas[f as usize]);
-                }
-                let principal = principal_direction(&edge_normal, ring_normals, ring_areas);
-                let dir = (mesh.position(v) - mesh.position(u)).normalize();
-                let weight = config.alpha_angle * q_angle_of(&angles) + config.alpha_align * q_align(&dir, principal);
-                Verdict::Keep(Candidate { t0: f0, t1: f1, quad, weight })
-            },
-        )
-        .collect();
+    let (faces, verdicts) = weigh(mesh, &pairs, config, RingPca::Moments);
     let mut rejected = Rejections::default();
     let mut candidates = Vec::with_capacity(pairs.len());
     for v in verdicts {
@@ -320,7 +385,7 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
                 let c = &candidates[k];
                 let mut quad = c.quad;
                 let pts = quad.map(|i| mesh.position(i));
-                if newell_normal(&pts).dot(&(face_normals[c.t0 as usize] + face_normals[c.t1 as usize])) < 0.0 {
+                if newell_normal(&pts).dot(&(faces[c.t0 as usize].normal + faces[c.t1 as usize].normal)) < 0.0 {
                     quad.reverse();
                     flipped += 1;
                 }
@@ -380,6 +445,42 @@ mod tests {
             out.push(CandidatePair { f0: f0.0, f1: f1.0, u: u.0, v: v.0, w: w.0, x: x.0 });
         }
         out
+    }
+
+    /// The one-ring PCA from vertex moments (the operator's path) against the face-by-face
+    /// definition: the same verdicts and weights within 1e-12, on triangle meshes (isotropic,
+    /// anisotropic, rotated to arbitrary floats) and on a mesh whose rings hold quads (where the
+    /// fast path falls back to the faces).
+    #[test]
+    fn moment_pca_matches_the_face_by_face_reference() {
+        use ql_mesh::generators::{CylinderParams, TorusParams, cylinder, geodesic_sphere, split_quads, torus};
+        let torus = torus(&TorusParams { major_radius: 2.0, minor_radius: 0.5, major_segments: 48, minor_segments: 12 }).unwrap();
+        let cylinder = cylinder(&CylinderParams { radius: 1.0, height: 3.0, radial: 16, rings: 6 }).unwrap();
+        let meshes = [
+            ("geodesic sphere", geodesic_sphere(12).unwrap()),
+            ("split torus", split_quads(&torus, 3).unwrap()),
+            ("rotated split torus", ql_mesh::rotate_randomly(&split_quads(&torus, 4).unwrap(), 9).unwrap()),
+            ("cylinder with quad sides and fan caps", cylinder),
+        ];
+        let mut compared = 0;
+        for (name, mesh) in &meshes {
+            let pairs = candidate_pairs(mesh);
+            let config = Tri2QuadConfig::default();
+            let (_, fast) = weigh(mesh, &pairs, &config, RingPca::Moments);
+            let (_, reference) = weigh(mesh, &pairs, &config, RingPca::Faces);
+            assert_eq!(fast.len(), reference.len(), "{name}");
+            for (k, (a, b)) in fast.iter().zip(&reference).enumerate() {
+                match (a, b) {
+                    (Verdict::Keep(a), Verdict::Keep(b)) => {
+                        assert_eq!((a.t0, a.t1, a.quad), (b.t0, b.t1, b.quad), "{name}: candidate {k}");
+                        assert!((a.weight - b.weight).abs() < 1e-12, "{name}: candidate {k}: {} against {}", a.weight, b.weight);
+                        compared += 1;
+                    }
+                    (a, b) => assert_eq!(std::mem::discriminant(a), std::mem::discriminant(b), "{name}: candidate {k}"),
+                }
+            }
+        }
+        assert!(compared > 3000, "{compared} weights compared");
     }
 
     proptest::proptest! {

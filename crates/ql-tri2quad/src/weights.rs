@@ -9,7 +9,10 @@
 //! `n_e`, the normalised sum of the two triangles' normals), and form the area-weighted 2 × 2
 //! covariance `C = Σ a_f p_f p_fᵀ / Σ a_f` of the projections `p_f = n_f − (n_f·n_e) n_e`. Normals
 //! turn fastest along the direction of maximum curvature, so the dominant eigenvector of `C` is
-//! that direction; it is `f_e`.
+//! that direction; it is `f_e`. The operator forms these sums from per-vertex moments
+//! ([`NormalMoments`]: each vertex's faces summed once, an edge's ring being its two endpoints'
+//! rings less the two triangles they share); [`principal_direction`] sums face by face, as the
+//! definition reads, and the tests compare the two.
 //!
 //! Where the estimate is undefined there is no principal direction, and any `f_e` would be
 //! noise: on flat regions (the larger eigenvalue `λ₁ ≤ 10⁻⁸`, normals spread by less than about
@@ -39,6 +42,8 @@ pub fn q_angle_of(angles: &[f64; 4]) -> f64 {
 
 /// The principal (maximum curvature) direction from the normals of the faces around an edge,
 /// or `None` where it is undefined (see the module docs). `normals` and `areas` are per face.
+/// This is the definition, face by face; [`principal_direction_of_moments`] computes the same
+/// from [`NormalMoments`] (the operator's fast path; the tests compare the two).
 pub fn principal_direction(edge_normal: &Vector3<f64>, normals: &[Vector3<f64>], areas: &[f64]) -> Option<Vector3<f64>> {
     let (u, v) = ql_mesh::plane_basis(edge_normal);
     let (mut cxx, mut cxy, mut cyy, mut total) = (0.0, 0.0, 0.0, 0.0);
@@ -49,25 +54,75 @@ pub fn principal_direction(edge_normal: &Vector3<f64>, normals: &[Vector3<f64>],
         cyy += a * y * y;
         total += a;
     }
+    dominant_direction(&u, &v, [cxx, cxy, cyy], total)
+}
+
+/// The area-weighted second moment `Σ a_f n_f n_fᵀ` of a set of unit face normals (its six
+/// entries `xx, xy, xz, yy, yz, zz`) and the total area `Σ a_f`. Moments add, so the one-ring
+/// of an edge is the sum of its two endpoints' moments less the faces both endpoints share.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct NormalMoments {
+    /// `xx, xy, xz, yy, yz, zz` of `Σ a n nᵀ`.
+    pub m: [f64; 6],
+    /// `Σ a`.
+    pub area: f64,
+}
+
+impl NormalMoments {
+    /// The moment of one face with unit normal `n` and area `a`.
+    pub fn of_face(n: &Vector3<f64>, a: f64) -> Self {
+        Self { m: [a * n.x * n.x, a * n.x * n.y, a * n.x * n.z, a * n.y * n.y, a * n.y * n.z, a * n.z * n.z], area: a }
+    }
+
+    /// `self + sign · other`.
+    pub fn add_scaled(&mut self, other: &Self, sign: f64) {
+        for (x, y) in self.m.iter_mut().zip(&other.m) {
+            *x += sign * y;
+        }
+        self.area += sign * other.area;
+    }
+
+    /// `Σ a (n·p)(n·q)`: the moment as a bilinear form.
+    fn form(&self, p: &Vector3<f64>, q: &Vector3<f64>) -> f64 {
+        let [xx, xy, xz, yy, yz, zz] = self.m;
+        xx * p.x * q.x + yy * p.y * q.y + zz * p.z * q.z + xy * (p.x * q.y + p.y * q.x) + xz * (p.x * q.z + p.z * q.x) + yz * (p.y * q.z + p.z * q.y)
+    }
+}
+
+/// [`principal_direction`] from the faces' [`NormalMoments`]: the tangent-plane covariance is
+/// the moment's restriction to the plane, `cxx = uᵀMu`, `cxy = uᵀMv`, `cyy = vᵀMv`, the same
+/// quantity up to rounding.
+pub fn principal_direction_of_moments(edge_normal: &Vector3<f64>, moments: &NormalMoments) -> Option<Vector3<f64>> {
+    let (u, v) = ql_mesh::plane_basis(edge_normal);
+    dominant_direction(&u, &v, [moments.form(&u, &u), moments.form(&u, &v), moments.form(&v, &v)], moments.area)
+}
+
+/// The dominant eigenvector of the 2 × 2 covariance `[[cxx, cxy], [cxy, cyy]] / total` in the
+/// plane spanned by `u`, `v`, or `None` where it is undefined (flat or umbilic-like).
+fn dominant_direction(u: &Vector3<f64>, v: &Vector3<f64>, [cxx, cxy, cyy]: [f64; 3], total: f64) -> Option<Vector3<f64>> {
     if total <= 0.0 {
         return None;
     }
     let (cxx, cxy, cyy) = (cxx / total, cxy / total, cyy / total);
-    // Eigen-decomposition of the symmetric 2 × 2 matrix [[cxx, cxy], [cxy, cyy]].
     let mean = 0.5 * (cxx + cyy);
-    let radius = (0.25 * (cxx - cyy).powi(2) + cxy * cxy).sqrt();
+    let half_gap = 0.5 * (cxx - cyy);
+    let radius = (half_gap * half_gap + cxy * cxy).sqrt();
     let (l1, l2) = (mean + radius, mean - radius);
     if l1 <= 1e-8 || (l1 - l2) < 0.1 * (l1 + l2) {
         return None;
     }
-    let angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
-    Some(u * angle.cos() + v * angle.sin())
+    // The eigenvector of l1, from whichever row has no cancellation: (l1 − cyy, cxy) when
+    // cxx ≥ cyy, else (cxy, l1 − cxx). No trigonometry; the sign is irrelevant to Q_align.
+    let (x, y) = if half_gap >= 0.0 { (half_gap + radius, cxy) } else { (cxy, radius - half_gap) };
+    Some((u * x + v * y).normalize())
 }
 
 /// `Q_align = √(1 − (d_e · f_e)²)` for unit edge direction `d_e`; [`UNDEFINED_ALIGN`] without
-/// a principal direction.
+/// a principal direction. Computed as `|d_e × f_e|`, the same value for unit vectors but well
+/// conditioned where the edge runs along `f_e`: there `1 − (d·f)²` cancels to a few ulps, and
+/// its square root turns a 10⁻¹⁵ change of `f_e` into a 10⁻⁸ change of the weight.
 pub fn q_align(edge_dir: &Vector3<f64>, principal: Option<Vector3<f64>>) -> f64 {
-    principal.map_or(UNDEFINED_ALIGN, |f| (1.0 - edge_dir.dot(&f).powi(2)).max(0.0).sqrt())
+    principal.map_or(UNDEFINED_ALIGN, |f| edge_dir.cross(&f).norm().min(1.0))
 }
 
 #[cfg(test)]

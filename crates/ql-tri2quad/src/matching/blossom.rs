@@ -47,7 +47,8 @@ pub(crate) enum Mode {
 /// endpoint through which the label was reached; `inblossom`: a vertex's top-level blossom.
 /// `blossomparent`: the enclosing blossom, NONE at top level; `tree_root`: the root vertex of
 /// the tree of a labelled top-level blossom; `tree_slot` (roots only): the slot of the tree's
-/// member list. `labelend` and `blossomparent` are stored in 32 bits ([`narrow`]).
+/// member list, or [`NO_TREE`] / [`SINGLETON`]. `labelend` and `blossomparent` are stored in
+/// 32 bits ([`narrow`]).
 #[derive(Clone, Copy, Debug)]
 struct Node {
     dual: i64,
@@ -59,6 +60,11 @@ struct Node {
     tree_slot: u32,
     label: u8,
 }
+
+/// `tree_slot` of a root without a tree.
+const NO_TREE: u32 = u32::MAX;
+/// `tree_slot` of a root whose tree is its top-level blossom alone (see `join_tree`).
+const SINGLETON: u32 = u32::MAX - 1;
 
 /// The largest vertex or edge count one solve accepts: endpoints (`2m`) and blossoms (`2n`)
 /// must fit the 32-bit fields of [`Node`]. [`Graph::new`](super::Graph::new) checks it.
@@ -119,6 +125,10 @@ struct Solver {
     /// taken when a tree starts and returned when it dissolves); may hold stale entries.
     tree_lists: Vec<Vec<u32>>,
     free_lists: Vec<u32>,
+    /// Scratch for `dissolve`: the member list of a [`SINGLETON`] tree.
+    singleton: Vec<u32>,
+    /// Scratch for `scan_blossom`: the blossoms marked on the way up.
+    path: Vec<usize>,
     scratch: Vec<u32>,
     /// Scratch for `dissolve`: the vertices of the trees it dissolves.
     region: Vec<u32>,
@@ -283,6 +293,8 @@ impl Solver {
             mode,
             tree_lists: Vec::new(),
             free_lists: Vec::new(),
+            singleton: Vec::new(),
+            path: Vec::new(),
             scratch: Vec::new(),
             region: Vec::new(),
             now: 0,
@@ -432,25 +444,43 @@ impl Solver {
         }
     }
 
+    /// Records top-level blossom `b` as labelled in the tree of `root`. A tree that is still its
+    /// root alone (most trees are, on meshes) keeps no list: its slot reads [`SINGLETON`] and
+    /// its one member is the root's top-level blossom. The list is made when a second member
+    /// joins, so the common case allocates nothing and touches no list.
     fn join_tree(&mut self, b: usize, root: u32) {
         self.node[b].tree_root = root;
-        if self.persistent() {
-            let mut slot = self.node[root as usize].tree_slot;
-            if slot == u32::MAX {
-                slot = self.free_lists.pop().unwrap_or_else(|| {
-                    self.tree_lists.push(Vec::new());
-                    self.tree_lists.len() as u32 - 1
-                });
-                self.node[root as usize].tree_slot = slot;
-            }
-            self.tree_lists[slot as usize].push(b as u32);
+        if !self.persistent() {
+            return;
         }
+        let slot = self.node[root as usize].tree_slot;
+        if slot == NO_TREE && b == self.node[root as usize].inblossom as usize {
+            self.node[root as usize].tree_slot = SINGLETON;
+            return;
+        }
+        let slot = if slot == NO_TREE || slot == SINGLETON {
+            let fresh = self.free_lists.pop().unwrap_or_else(|| {
+                self.tree_lists.push(Vec::new());
+                self.tree_lists.len() as u32 - 1
+            });
+            if slot == SINGLETON {
+                // The first member (joins always precede the hierarchy changes they record).
+                let first = self.node[root as usize].inblossom;
+                self.tree_lists[fresh as usize].push(first);
+            }
+            self.node[root as usize].tree_slot = fresh;
+            fresh
+        } else {
+            slot
+        };
+        self.tree_lists[slot as usize].push(b as u32);
     }
 
     /// Traces back from `v` and `w` (both S) to a common blossom base (returned) or to two
     /// different roots (returns NONE: an augmenting path exists).
     fn scan_blossom(&mut self, v: u32, w: u32) -> i64 {
-        let mut path = Vec::new();
+        let mut path = std::mem::take(&mut self.path);
+        path.clear();
         let mut base = NONE;
         let (mut v, mut w) = (v as i64, w as i64);
         while v != NONE || w != NONE {
@@ -474,9 +504,10 @@ impl Solver {
                 std::mem::swap(&mut v, &mut w);
             }
         }
-        for b in path {
+        for &b in &path {
             self.node[b].label = 1;
         }
+        self.path = path;
         base
     }
 
@@ -817,11 +848,17 @@ impl Solver {
         let mut region = std::mem::take(&mut self.region);
         region.clear();
         for root in roots {
-            let slot = std::mem::replace(&mut self.node[root as usize].tree_slot, u32::MAX);
-            if slot == u32::MAX {
-                continue;
-            }
-            let members = std::mem::take(&mut self.tree_lists[slot as usize]);
+            let slot = std::mem::replace(&mut self.node[root as usize].tree_slot, NO_TREE);
+            let members = match slot {
+                NO_TREE => continue,
+                SINGLETON => {
+                    let mut one = std::mem::take(&mut self.singleton);
+                    one.clear();
+                    one.push(self.node[root as usize].inblossom);
+                    one
+                }
+                _ => std::mem::take(&mut self.tree_lists[slot as usize]),
+            };
             for &b in &members {
                 let bu = b as usize;
                 let top = i64::from(self.node[bu].blossomparent) == NONE && (bu < self.n || self.blossombase[bu] >= 0);
@@ -844,8 +881,12 @@ impl Solver {
             }
             let mut members = members;
             members.clear();
-            self.tree_lists[slot as usize] = members;
-            self.free_lists.push(slot);
+            if slot == SINGLETON {
+                self.singleton = members;
+            } else {
+                self.tree_lists[slot as usize] = members;
+                self.free_lists.push(slot);
+            }
         }
         // Expansion made child blossoms top-level; their labels are from before they merged.
         for &v in &region {
