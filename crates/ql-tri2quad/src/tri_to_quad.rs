@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use ql_mesh::nalgebra::Vector3;
-use ql_mesh::edges::{EdgeTable, VertexFaces, corner_faces, side_vertices};
+use ql_mesh::edges::VertexFaces;
 use ql_mesh::verify::{PolygonCheck, QuadCheck, Rejection};
 use ql_mesh::{PolyMesh, newell_normal};
 use rayon::prelude::*;
@@ -132,25 +132,59 @@ struct CandidatePair {
 }
 
 /// Every edge with exactly two face sides, running opposite ways, both in triangles (boundary,
-/// non-manifold and orientation-conflicting edges never merge), in edge-table order; `u → v`
-/// is the side of the lower corner index. The same pairs, in the same order, as the interior
-/// half-edge pairs of [`ql_mesh::HalfEdgeMesh`] (the tests compare the two), without building
-/// the rest of the half-edge structure.
-fn candidate_pairs(mesh: &PolyMesh) -> Vec<CandidatePair> {
-    let corners = corner_faces(mesh);
-    let table = EdgeTable::build(mesh, &corners);
+/// non-manifold and orientation-conflicting edges never merge), in edge order (by lower, then
+/// upper vertex); `u → v` is the side of the lower corner index. The same pairs, in the same
+/// order, as the interior half-edge pairs of [`ql_mesh::HalfEdgeMesh`] (the tests compare the
+/// two), without building the rest of the half-edge structure: each vertex gathers the sides
+/// to its higher neighbours from its faces, so the vertices are independent and run in
+/// parallel, in fixed blocks whose results are concatenated in order.
+fn candidate_pairs(mesh: &PolyMesh, vertex_faces: &VertexFaces) -> Vec<CandidatePair> {
+    const BLOCK: u32 = 4096;
+    let (offsets, indices) = mesh.face_layout();
+    let n = mesh.n_vertices() as u32;
     let third = |f: u32, u: u32, v: u32| mesh.face(f as usize).iter().copied().find(|&i| i != u && i != v);
-    (0..table.n_edges())
-        .filter_map(|e| {
-            let [s0, s1] = table.group(e) else { return None };
-            let ((u, v), back) = (side_vertices(mesh, &corners, s0.corner_idx), side_vertices(mesh, &corners, s1.corner_idx));
-            let (f0, f1) = (corners[s0.corner_idx as usize], corners[s1.corner_idx as usize]);
-            if back != (v, u) || f0 == f1 || mesh.face_arity(f0 as usize) != 3 || mesh.face_arity(f1 as usize) != 3 {
-                return None;
+    let blocks: Vec<Vec<CandidatePair>> = (0..n.div_ceil(BLOCK))
+        .into_par_iter()
+        .map(|block| {
+            let mut out = Vec::new();
+            // (higher end, corner index of the side, whether the side leaves `a`, face)
+            let mut sides: Vec<(u32, u32, bool, u32)> = Vec::new();
+            for a in block * BLOCK..((block + 1) * BLOCK).min(n) {
+                sides.clear();
+                for &f in vertex_faces.faces(a) {
+                    let (start, end) = (offsets[f as usize], offsets[f as usize + 1]);
+                    let face = &indices[start as usize..end as usize];
+                    let len = face.len();
+                    for (i, &x) in face.iter().enumerate() {
+                        if x != a {
+                            continue;
+                        }
+                        let (next, prev) = (face[(i + 1) % len], face[(i + len - 1) % len]);
+                        if next > a {
+                            sides.push((next, start + i as u32, true, f));
+                        }
+                        if prev > a {
+                            sides.push((prev, start + ((i + len - 1) % len) as u32, false, f));
+                        }
+                    }
+                }
+                // Corner indices are unique, so the order is total.
+                sides.sort_unstable();
+                for group in sides.chunk_by(|p, q| p.0 == q.0) {
+                    let &[(b, _, leaves0, f0), (_, _, leaves1, f1)] = group else { continue };
+                    if leaves0 == leaves1 || f0 == f1 || mesh.face_arity(f0 as usize) != 3 || mesh.face_arity(f1 as usize) != 3 {
+                        continue;
+                    }
+                    let (u, v) = if leaves0 { (a, b) } else { (b, a) };
+                    if let (Some(w), Some(x)) = (third(f0, u, v), third(f1, u, v)) {
+                        out.push(CandidatePair { f0, f1, u, v, w, x });
+                    }
+                }
             }
-            Some(CandidatePair { f0, f1, u, v, w: third(f0, u, v)?, x: third(f1, u, v)? })
+            out
         })
-        .collect()
+        .collect();
+    blocks.concat()
 }
 
 #[derive(Debug)]
@@ -200,8 +234,7 @@ enum Verdict {
 
 /// Prefilters and weighs every candidate (steps 2 and 3), in parallel, collected in candidate
 /// order (so the result does not depend on the thread count). Returns the face frames too.
-fn weigh(mesh: &PolyMesh, pairs: &[CandidatePair], config: &Tri2QuadConfig, pca: RingPca) -> (Vec<FaceFrame>, Vec<Verdict>) {
-    let vertex_faces = VertexFaces::build(mesh);
+fn weigh(mesh: &PolyMesh, vertex_faces: &VertexFaces, pairs: &[CandidatePair], config: &Tri2QuadConfig, pca: RingPca) -> (Vec<FaceFrame>, Vec<Verdict>) {
     let quad_check = QuadCheck::new(&config.check);
     let faces: Vec<FaceFrame> = (0..mesh.n_faces())
         .into_par_iter()
@@ -325,11 +358,12 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
         }
     }
     let t_start = Instant::now();
-    let pairs = candidate_pairs(mesh);
+    let vertex_faces = VertexFaces::build(mesh);
+    let pairs = candidate_pairs(mesh, &vertex_faces);
     let t_candidates = t_start.elapsed().as_secs_f64();
 
     let t_weights_start = Instant::now();
-    let (faces, verdicts) = weigh(mesh, &pairs, config, RingPca::Moments);
+    let (faces, verdicts) = weigh(mesh, &vertex_faces, &pairs, config, RingPca::Moments);
     let mut rejected = Rejections::default();
     let mut candidates = Vec::with_capacity(pairs.len());
     for v in verdicts {
@@ -464,10 +498,11 @@ mod tests {
         ];
         let mut compared = 0;
         for (name, mesh) in &meshes {
-            let pairs = candidate_pairs(mesh);
+            let vertex_faces = VertexFaces::build(mesh);
+            let pairs = candidate_pairs(mesh, &vertex_faces);
             let config = Tri2QuadConfig::default();
-            let (_, fast) = weigh(mesh, &pairs, &config, RingPca::Moments);
-            let (_, reference) = weigh(mesh, &pairs, &config, RingPca::Faces);
+            let (_, fast) = weigh(mesh, &vertex_faces, &pairs, &config, RingPca::Moments);
+            let (_, reference) = weigh(mesh, &vertex_faces, &pairs, &config, RingPca::Faces);
             assert_eq!(fast.len(), reference.len(), "{name}");
             for (k, (a, b)) in fast.iter().zip(&reference).enumerate() {
                 match (a, b) {
@@ -497,7 +532,7 @@ mod tests {
                 .filter(|f| f.len() >= 3)
                 .collect();
             let mesh = PolyMesh::new(positions, faces).unwrap();
-            proptest::prop_assert_eq!(candidate_pairs(&mesh), candidate_pairs_by_halfedges(&mesh));
+            proptest::prop_assert_eq!(candidate_pairs(&mesh, &VertexFaces::build(&mesh)), candidate_pairs_by_halfedges(&mesh));
         }
     }
 }
