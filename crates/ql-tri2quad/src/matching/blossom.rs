@@ -147,6 +147,8 @@ struct Solver {
     /// the blossoms; edges keep theirs in [`EdgeRec`]), `i64::MAX` without one. A later push
     /// with a smaller key supersedes it.
     bqueued: Vec<i64>,
+    /// Heap mode: the edges in the order of `greedy_opening` (made in `new`, taken by it).
+    opening: Option<OpeningOrder>,
 }
 
 /// A monotone priority queue (a radix heap, Ahuja, Mehlhorn, Orlin and Tarjan 1990) of
@@ -247,30 +249,111 @@ pub(super) fn solve(n: usize, edges: &[Edge], mode: Mode) -> Solution {
     Solution { mate, dual: s.node[..n].iter().map(|x| x.dual).collect(), blossoms }
 }
 
+/// An edge in the opening's order: `key = W − weight`, then edge index `k`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct OpeningEdge {
+    key: i64,
+    k: u32,
+    u: u32,
+    v: u32,
+}
+
+/// The edges in the order `(W − weight, index)`, heaviest first, ties by index, sorted lazily:
+/// the opening usually stops after a small share of the edges (a sixth on an isotropic
+/// sphere), so the edges are bucketed by the top 11 bits of their key in one stable counting
+/// pass, and each bucket is sorted only when the opening reaches it. The sequence is that of
+/// [`opening_order_reference`], the full comparison sort (the tests compare the two).
+#[derive(Debug)]
+struct OpeningOrder {
+    items: Vec<OpeningEdge>,
+    /// `items[bucket_start[b]..bucket_start[b + 1]]` is bucket `b`.
+    bucket_start: Vec<usize>,
+    /// Buckets before this one are sorted.
+    next_bucket: usize,
+}
+
+impl OpeningOrder {
+    const BITS: u32 = 11;
+
+    fn new(edges: &[Edge], w_max: i64) -> Self {
+        let key = |e: &Edge| w_max - e.2;
+        let lo = edges.iter().map(key).min().unwrap_or(0);
+        let range = edges.iter().map(|e| (key(e) - lo) as u64).max().unwrap_or(0);
+        let shift = (64 - range.leading_zeros()).saturating_sub(Self::BITS);
+        let bucket = |key: i64| ((key - lo) as u64 >> shift) as usize;
+        let mut bucket_start = vec![0usize; (1 << Self::BITS) + 1];
+        for e in edges {
+            bucket_start[bucket(key(e)) + 1] += 1;
+        }
+        for b in 0..1 << Self::BITS {
+            bucket_start[b + 1] += bucket_start[b];
+        }
+        let mut fill = bucket_start.clone();
+        let mut items = vec![OpeningEdge::default(); edges.len()];
+        for (k, e) in edges.iter().enumerate() {
+            let slot = &mut fill[bucket(key(e))];
+            items[*slot] = OpeningEdge { key: key(e), k: k as u32, u: e.0, v: e.1 };
+            *slot += 1;
+        }
+        Self { items, bucket_start, next_bucket: 0 }
+    }
+
+    /// Entry `i` of the sorted sequence; entries are asked for in increasing `i`.
+    fn get(&mut self, i: usize) -> Option<OpeningEdge> {
+        while i >= self.bucket_start[self.next_bucket] && self.next_bucket + 1 < self.bucket_start.len() {
+            let (a, b) = (self.bucket_start[self.next_bucket], self.bucket_start[self.next_bucket + 1]);
+            // In index order already (the counting pass is stable); keys with the index are
+            // unique, so the unstable sort is deterministic.
+            self.items[a..b].sort_unstable_by_key(|e| (e.key, e.k));
+            self.next_bucket += 1;
+        }
+        self.items.get(i).copied()
+    }
+}
+
+/// The opening's order by one comparison sort: the reference of [`OpeningOrder`].
+#[cfg(test)]
+fn opening_order_reference(edges: &[Edge], w_max: i64) -> Vec<OpeningEdge> {
+    let mut items: Vec<OpeningEdge> = edges.iter().enumerate().map(|(k, e)| OpeningEdge { key: w_max - e.2, k: k as u32, u: e.0, v: e.1 }).collect();
+    rayon::slice::ParallelSliceMut::par_sort_unstable_by_key(&mut items[..], |e| (e.key, e.k));
+    items
+}
+
 impl Solver {
     fn new(n: usize, edges: &[Edge], mode: Mode) -> Self {
         let m = edges.len();
-        let edge: Vec<EdgeRec> = edges.iter().map(|&(i, j, weight)| EdgeRec { ends: [i, j], weight, queued: i64::MAX, allowed: false }).collect();
-        let mut nb_start = vec![0u32; n + 1];
-        for &(i, j, _) in edges {
-            nb_start[i as usize + 1] += 1;
-            nb_start[j as usize + 1] += 1;
-        }
-        for v in 0..n {
-            nb_start[v + 1] += nb_start[v];
-        }
-        let mut fill: Vec<u32> = nb_start[..n].to_vec();
-        let mut neighbend = vec![0u32; 2 * m];
-        for (k, &(i, j, _)) in edges.iter().enumerate() {
-            neighbend[fill[i as usize] as usize] = 2 * k as u32 + 1;
-            fill[i as usize] += 1;
-            neighbend[fill[j as usize] as usize] = 2 * k as u32;
-            fill[j as usize] += 1;
-        }
         let max_weight = edges.iter().map(|e| e.2).max().unwrap_or(0).max(0);
-        let blossombase: Vec<i64> = (0..n as i64).collect();
-        // Vertices now; blossoms are appended as they are first formed (most graphs need few).
-        let node: Vec<Node> = (0..n as u32).map(|v| Node { dual: max_weight, inblossom: v, ..Node::UNUSED }).collect();
+        // The neighbour lists (a sequential counting sort) are built on one thread while the
+        // edge, vertex and opening records are made on the other.
+        let ((edge, node, blossombase, opening), (nb_start, neighbend)) = rayon::join(
+            || {
+                let edge: Vec<EdgeRec> = edges.iter().map(|&(i, j, weight)| EdgeRec { ends: [i, j], weight, queued: i64::MAX, allowed: false }).collect();
+                let blossombase: Vec<i64> = (0..n as i64).collect();
+                // Vertices now; blossoms are appended as they are first formed (most graphs need few).
+                let node: Vec<Node> = (0..n as u32).map(|v| Node { dual: max_weight, inblossom: v, ..Node::UNUSED }).collect();
+                let opening = (mode == Mode::Heap).then(|| OpeningOrder::new(edges, max_weight));
+                (edge, node, blossombase, opening)
+            },
+            || {
+                let mut nb_start = vec![0u32; n + 1];
+                for &(i, j, _) in edges {
+                    nb_start[i as usize + 1] += 1;
+                    nb_start[j as usize + 1] += 1;
+                }
+                for v in 0..n {
+                    nb_start[v + 1] += nb_start[v];
+                }
+                let mut fill: Vec<u32> = nb_start[..n].to_vec();
+                let mut neighbend = vec![0u32; 2 * m];
+                for (k, &(i, j, _)) in edges.iter().enumerate() {
+                    neighbend[fill[i as usize] as usize] = 2 * k as u32 + 1;
+                    fill[i as usize] += 1;
+                    neighbend[fill[j as usize] as usize] = 2 * k as u32;
+                    fill[j as usize] += 1;
+                }
+                (nb_start, neighbend)
+            },
+        );
         Self {
             n,
             edge,
@@ -301,6 +384,7 @@ impl Solver {
             events: RadixQueue::default(),
             deadline: 0,
             bqueued: Vec::new(),
+            opening,
         }
     }
 
@@ -938,15 +1022,17 @@ impl Solver {
         // Events `(key, 0 = S–S edge | 1 = S–matched edge, edge index)` in increasing order:
         // the S–S keys are fixed, so they come from one sorted array; S–matched events arise as
         // edges are matched and go through a heap. The two streams merge by the same tuple order
-        // one heap over both would pop.
-        let mut fixed: Vec<(i64, u32)> = self.edge.iter().enumerate().map(|(k, e)| (w_max - e.weight, k as u32)).collect();
-        // Keys are unique (edge index last), so the parallel sort's order is deterministic.
-        rayon::slice::ParallelSliceMut::par_sort_unstable(&mut fixed[..]);
+        // one heap over both would pop. The sorted entries carry their endpoints and a bit set
+        // marks the free vertices, so an entry whose ends are taken costs no edge or vertex read.
+        let mut fixed = self.opening.take().unwrap_or_else(|| OpeningOrder::new(&[], w_max));
+        let mut free = vec![u64::MAX; self.n.div_ceil(64)];
+        let is_free = |free: &[u64], v: u32| free[v as usize / 64] >> (v % 64) & 1 == 1;
         let mut next = 0;
         let mut heap: BinaryHeap<Reverse<(i64, u32)>> = BinaryHeap::new();
         let mut now = 0;
         loop {
-            let a = fixed.get(next).map(|&(key, k)| (key, 0u8, k));
+            let entry = fixed.get(next);
+            let a = entry.map(|e| (e.key, 0u8, e.k));
             let b = heap.peek().map(|&Reverse((key, k))| (key, 1u8, k));
             let Some((key, kind, k)) = (match (a, b) {
                 (Some(x), Some(y)) => Some(x.min(y)),
@@ -957,30 +1043,35 @@ impl Solver {
             if key > w_max {
                 break;
             }
-            let (u, v, w) = self.edge_of(k as usize);
-            let (fu, fv) = (self.mate[u as usize] == NONE, self.mate[v as usize] == NONE);
             if kind == 1 {
-                if fu || fv {
+                let [u, v] = self.edge[k as usize].ends;
+                if is_free(&free, u) || is_free(&free, v) {
                     break; // A free vertex reaches a matched one: trees would grow from here.
                 }
                 heap.pop();
                 continue;
             }
+            // An S–S event is always `entry`.
+            let Some(OpeningEdge { u, v, .. }) = entry else { break };
             next += 1;
-            if !(fu && fv) {
+            if !(is_free(&free, u) && is_free(&free, v)) {
                 continue;
             }
             now = key;
+            let w = w_max - key;
             self.mate[u as usize] = 2 * i64::from(k) + 1;
             self.mate[v as usize] = 2 * i64::from(k);
             self.node[u as usize].dual = w;
             self.node[v as usize].dual = w;
             for end in [u, v] {
+                free[end as usize / 64] &= !(1 << (end % 64));
+            }
+            for end in [u, v] {
                 for idx in self.nbrange(end as usize) {
                     let p = self.neighbend[idx];
                     let x = self.endpoint(p as usize);
-                    if self.mate[x as usize] == NONE {
-                        let (_, _, wx) = self.edge_of((p / 2) as usize);
+                    if is_free(&free, x) {
+                        let wx = self.edge[(p / 2) as usize].weight;
                         heap.push(Reverse((w_max + w - 2 * wx, p / 2)));
                     }
                 }
@@ -1278,6 +1369,26 @@ mod tests {
     use super::RadixQueue;
     use std::cmp::Reverse;
     use std::collections::BinaryHeap;
+
+    /// The opening's lazily sorted buckets give the comparison sort's order.
+    #[test]
+    fn opening_order_is_the_sorted_order() {
+        use super::{Edge, OpeningOrder, opening_order_reference};
+        // Few distinct keys (buckets of many ties), many, and keys wider than 32 bits.
+        for (spread, seed) in [(7i64, 1u64), (3000, 2), (1 << 30, 3), (1 << 40, 4)] {
+            let mut state = seed;
+            let edges: Vec<Edge> = (0..5000u32)
+                .map(|k| {
+                    state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    (k, k + 1, 1 + (state >> 20) as i64 % spread)
+                })
+                .collect();
+            let w_max = edges.iter().map(|e| e.2).max().unwrap();
+            let mut lazy = OpeningOrder::new(&edges, w_max);
+            let got: Vec<_> = (0..).map_while(|i| lazy.get(i)).collect();
+            assert_eq!(got, opening_order_reference(&edges, w_max), "spread {spread}");
+        }
+    }
 
     /// The radix queue pops the same keys as a binary heap on monotone push/pop sequences.
     #[test]
