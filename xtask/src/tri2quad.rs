@@ -72,16 +72,25 @@ fn field<'a>(json: &'a str, key: &str) -> &'a str {
         .unwrap_or("")
 }
 
+/// The operator's time in a report: the sum of its four phases.
+fn operator_seconds(json: &str) -> f64 {
+    let phases = &json[json.find("\"phase_seconds\"").unwrap_or(0)..];
+    ["candidates", "weights", "matching", "output"].iter().map(|k| field(phases, k).parse::<f64>().unwrap_or(f64::NAN)).sum()
+}
+
 pub fn run(args: &[&str]) -> Result<()> {
+    const USAGE: &str = "usage: cargo xtask bench tri2quad [--sizes 20k,200k,2m] [--only sphere|grid] [--runs N] [--python]";
     let with_python = args.contains(&"--python");
     let mut only: Option<&str> = None;
+    let mut runs = 3usize;
     let mut sizes: Vec<String> = vec!["20k".into(), "200k".into()];
     let mut rest = args.iter().copied().filter(|a| *a != "--python");
     while let Some(a) = rest.next() {
         match (a, rest.next()) {
             ("--sizes", Some(list)) => sizes = list.split(',').map(String::from).collect(),
             ("--only", Some(kind @ ("sphere" | "grid"))) => only = Some(kind),
-            _ => bail!("usage: cargo xtask bench tri2quad [--sizes 20k,200k,2m] [--only sphere|grid] [--python]"),
+            ("--runs", Some(n)) => runs = n.parse().ok().filter(|&n| n >= 1).with_context(|| format!("--runs {n}: expected a count of at least 1"))?,
+            _ => bail!(USAGE),
         }
     }
     let py = if with_python { Some(python_env("xtask-venv", &["pymeshlab", "networkx", "numpy"])?) } else { None };
@@ -89,7 +98,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let dir = target_dir().join("xtask-bench/tri2quad");
     std::fs::create_dir_all(&dir)?;
     let mut table = String::from(
-        "| input | triangles | valid / candidates | candidates (s) | weights (s) | matching (s) | output (s) | operator (s) | process wall (s) | quad ratio | OEP | angle dev. (°) | recovery | certified optimal |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| input | triangles | valid / candidates | candidates (s) | weights (s) | matching (s) | output (s) | operator (s) | process wall (s) | quad ratio | OEP | angle dev. (°) | recovery | certified optimal | × PyMeshLab |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for size in &sizes {
         let (frequency, grid) = match size.as_str() {
@@ -120,14 +129,32 @@ pub fn run(args: &[&str]) -> Result<()> {
             a.extend(["-o", input.to_str().unwrap()]);
             quadlink(&bin, &a)?;
             let graph = dir.join(format!("{size}-{k}.edge"));
-            let start = Instant::now();
             let mut run = vec!["tri2quad", input.to_str().unwrap(), "-o", output.to_str().unwrap(), "--json", report.to_str().unwrap()];
             if py.is_some() && size == "20k" {
                 run.extend(["--dump-graph", graph.to_str().unwrap()]);
             }
-            quadlink(&bin, &run)?;
-            let wall = start.elapsed().as_secs_f64();
-            let json = std::fs::read_to_string(&report)?;
+            let pm_out = dir.join(format!("{size}-{k}-pymeshlab.obj"));
+            // `runs` runs of each tool, alternating, so both see the same state of this shared
+            // machine; each keeps its fastest (our report with the smallest operator time).
+            let (mut json, mut wall) = (String::new(), f64::INFINITY);
+            let mut pm: Option<(f64, f64)> = None;
+            for _ in 0..runs {
+                let start = Instant::now();
+                quadlink(&bin, &run)?;
+                let this_wall = start.elapsed().as_secs_f64();
+                let this = std::fs::read_to_string(&report)?;
+                if json.is_empty() || operator_seconds(&this) < operator_seconds(&json) {
+                    json = this;
+                }
+                wall = wall.min(this_wall);
+                if let Some(py) = &py {
+                    let start = Instant::now();
+                    let out = python(py, "pymeshlab_tri2quad.py", &[&input, &pm_out])?;
+                    let this_wall = start.elapsed().as_secs_f64();
+                    let filter = field(&out, "seconds").parse::<f64>().unwrap_or(f64::NAN);
+                    pm = Some(pm.map_or((filter, this_wall), |(f, w)| (f.min(filter), w.min(this_wall))));
+                }
+            }
             let num = |key: &str| field(&json, key).parse::<f64>().unwrap_or(f64::NAN);
             // Phase times live under "phase_seconds" (whose "candidates" differs from the count).
             let phases = &json[json.find("\"phase_seconds\"").unwrap_or(0)..];
@@ -143,7 +170,7 @@ pub fn run(args: &[&str]) -> Result<()> {
                 None => "–".into(),
             };
             let row = format!(
-                "| {name} | {} | {} / {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {wall:.2} | {:.4} | {:.4} | {:.2} | {recovery} | {} |\n",
+                "| {name} | {} | {} / {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {wall:.2} | {:.4} | {:.4} | {:.2} | {recovery} | {} | {} |\n",
                 field(&json, "input_triangles"),
                 field(&json, "valid_candidates"),
                 field(&json, "candidates"),
@@ -151,19 +178,16 @@ pub fn run(args: &[&str]) -> Result<()> {
                 phase("weights"),
                 phase("matching"),
                 phase("output"),
-                phase("candidates") + phase("weights") + phase("matching") + phase("output"),
+                operator_seconds(&json),
                 num("quad_ratio"),
                 num("oep"),
                 angle_deviation(&ours),
                 field(&json, "optimal"),
+                pm.map_or("–".into(), |(filter, _)| format!("{:.2}", operator_seconds(&json) / filter)),
             );
             print!("{row}");
             table.push_str(&row);
-            if let Some(py) = &py {
-                let pm_out = dir.join(format!("{size}-{k}-pymeshlab.obj"));
-                let start = Instant::now();
-                let json = python(py, "pymeshlab_tri2quad.py", &[&input, &pm_out])?;
-                let wall = start.elapsed().as_secs_f64();
+            if let (Some(py), Some((filter, wall))) = (&py, pm) {
                 let obj = read_obj(&pm_out)?;
                 let recovery = match &truth_mesh {
                     Some(t) => {
@@ -183,8 +207,7 @@ pub fn run(args: &[&str]) -> Result<()> {
                     None => "–".into(),
                 };
                 let row = format!(
-                    "| ↳ PyMeshLab `meshing_tri_to_quad_dominant(level=2)` | | | | | | | {} (filter) | {wall:.2} | {:.4} | {:.4} | {:.2} | {recovery} | no (greedy) |\n",
-                    field(&json, "seconds").parse::<f64>().map_or("?".into(), |s| format!("{s:.3}")),
+                    "| ↳ PyMeshLab `meshing_tri_to_quad_dominant(level=2)` | | | | | | | {filter:.3} (filter) | {wall:.2} | {:.4} | {:.4} | {:.2} | {recovery} | no (greedy) | |\n",
                     quad_ratio(&obj),
                     opposite_edge_parallelism(&obj).unwrap_or(f64::NAN),
                     angle_deviation(&obj),
@@ -195,7 +218,7 @@ pub fn run(args: &[&str]) -> Result<()> {
                     let json = python(py, "networkx_matching.py", &[&graph])?;
                     let same = field(&json, "weight") == field(&std::fs::read_to_string(&report)?, "objective_int");
                     let row = format!(
-                        "| ↳ networkx `max_weight_matching`, same graph | | | | | {} (matching) | | | | | | | | objective {} ours |\n",
+                        "| ↳ networkx `max_weight_matching`, same graph | | | | | {} (matching) | | | | | | | | objective {} ours | |\n",
                         field(&json, "seconds").parse::<f64>().map_or("?".into(), |s| format!("{s:.1}")),
                         if same { "identical to" } else { "DIFFERENT from" },
                     );
@@ -209,9 +232,10 @@ pub fn run(args: &[&str]) -> Result<()> {
         table.push_str("\nRun with `--python` to add PyMeshLab and networkx (on the 20k inputs) beside these rows.\n");
     }
     table.push_str(&format!(
-        "\nCommand: `cargo xtask bench tri2quad --sizes {}{}{}` (release build; phase times from the report, wall time of the whole process including reading and writing OBJ). Machine: {}.\n",
+        "\nCommand: `cargo xtask bench tri2quad --sizes {}{}{}{}` (release build; {runs} runs of each tool, alternating, the fastest of each kept: our phase times from the report of the run with the smallest operator time, PyMeshLab's filter time as its script measures it; wall time of the whole process including reading and writing OBJ; × PyMeshLab is our operator time over PyMeshLab's filter time). Machine: {}.\n",
         sizes.join(","),
         only.map_or(String::new(), |o| format!(" --only {o}")),
+        if runs == 3 { String::new() } else { format!(" --runs {runs}") },
         if py.is_some() { " --python" } else { "" },
         machine()
     ));

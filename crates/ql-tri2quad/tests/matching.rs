@@ -121,3 +121,44 @@ fn odd_cycles_form_blossoms() {
     assert_eq!(m.weight, brute_force_matching(&g).unwrap().weight);
     verify_optimal(&g, &m, &duals).unwrap();
 }
+
+#[test]
+fn certificate_names_each_violation() {
+    use ql_tri2quad::Tri2QuadError;
+    let g = Graph::new(8, vec![(0, 1, 6), (1, 2, 6), (2, 0, 6), (2, 3, 2), (3, 4, 4), (4, 5, 4), (5, 6, 4), (6, 7, 4), (7, 3, 4)]).unwrap();
+    let (m, duals) = max_weight_matching(&g);
+    verify_optimal(&g, &m, &duals).unwrap();
+    let message = |m: &ql_tri2quad::matching::Matching, d: &ql_tri2quad::matching::Duals| match verify_optimal(&g, m, d) {
+        Err(Tri2QuadError::NotOptimal(s)) => s,
+        other => panic!("expected a violation, got {other:?}"),
+    };
+    // A vertex dual lowered below its edges' weights: an edge is no longer covered.
+    let mut low = duals.clone();
+    let v = (0..8).find(|&v| low.vertex[v] > 0).unwrap();
+    low.vertex[v] = 0;
+    let got = message(&m, &low);
+    assert!(got.contains("not covered") || got.contains("unmatched"), "{got}");
+    // Every vertex dual raised: matched edges are no longer tight.
+    let mut high = duals.clone();
+    high.vertex.iter_mut().for_each(|y| *y += 2);
+    assert!(message(&m, &high).contains("not tight"), "{}", message(&m, &high));
+    // A negative dual, a negative blossom dual and an even blossom.
+    let mut negative = duals.clone();
+    negative.vertex[0] = -1;
+    assert!(message(&m, &negative).contains("negative dual"));
+    let mut blossoms = duals.clone();
+    blossoms.blossoms.push((vec![0, 1, 2], -2));
+    assert!(message(&m, &blossoms).contains("negative dual"));
+    let mut even = duals.clone();
+    even.blossoms.push((vec![0, 1], 0));
+    assert!(message(&m, &even).contains("odd sets"));
+    // Two overlapping blossoms are not laminar.
+    let mut crossing = duals.clone();
+    crossing.blossoms.extend([(vec![3, 4, 5, 6, 7], 0), (vec![2, 3, 4], 0)]);
+    assert!(message(&m, &crossing).contains("laminar"), "{}", message(&m, &crossing));
+    // A broken mate array.
+    let mut one_sided = m.clone();
+    let (u, _) = one_sided.pairs().next().unwrap();
+    one_sided.mate[u as usize] = None;
+    assert!(message(&one_sided, &duals).contains("not symmetric"));
+}

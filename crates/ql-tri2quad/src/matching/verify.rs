@@ -1,5 +1,7 @@
 //! The optimality certificate.
 
+use rayon::prelude::*;
+
 use super::{Duals, Graph, Matching};
 use crate::Tri2QuadError;
 
@@ -34,10 +36,11 @@ pub fn verify_optimal(graph: &Graph, matching: &Matching, duals: &Duals) -> Resu
     if let Some(v) = duals.vertex.iter().position(|&y| y < 0) {
         return fail(format!("vertex {v} has negative dual {}", duals.vertex[v]));
     }
-    // Each vertex's chain of blossoms, outermost first (blossoms sorted by decreasing size).
+    // Each vertex's chain of blossoms, outermost first (blossoms sorted by decreasing size);
+    // none at all without blossoms (most mesh graphs).
     let mut order: Vec<usize> = (0..duals.blossoms.len()).collect();
     order.sort_by_key(|&b| std::cmp::Reverse(duals.blossoms[b].0.len()));
-    let mut chain: Vec<Vec<u32>> = vec![Vec::new(); n];
+    let mut chain: Vec<Vec<u32>> = if duals.blossoms.is_empty() { Vec::new() } else { vec![Vec::new(); n] };
     for &b in &order {
         let (members, z) = &duals.blossoms[b];
         if *z < 0 {
@@ -47,32 +50,50 @@ pub fn verify_optimal(graph: &Graph, matching: &Matching, duals: &Duals) -> Resu
             return fail(format!("blossom {b} has {} vertices; blossoms are odd sets of at least 3", members.len()));
         }
         // Laminar: all members must share the same enclosing chain when this blossom is added.
+        if members.iter().any(|&v| v as usize >= n) {
+            return fail(format!("blossom {b} has a vertex out of range"));
+        }
         let parent = chain[members[0] as usize].last().copied();
-        for &v in members {
-            if v as usize >= n || chain[v as usize].last().copied() != parent {
-                return fail(format!("blossom {b} is not laminar with the larger blossoms"));
-            }
+        if members.iter().any(|&v| chain[v as usize].last().copied() != parent) {
+            return fail(format!("blossom {b} is not laminar with the larger blossoms"));
         }
         for &v in members {
             chain[v as usize].push(b as u32);
         }
     }
     let inside = |u: usize, v: usize| -> i64 {
+        if chain.is_empty() {
+            return 0;
+        }
         chain[u].iter().zip(&chain[v]).take_while(|(a, b)| a == b).map(|(&b, _)| duals.blossoms[b as usize].1).sum()
     };
+    // Conditions 3 and 4, the edges in parallel: per edge, -1 if it is not covered, 1 if it is
+    // matched and tight; the first uncovered edge in edge order is the one reported.
+    let verdict: Vec<i8> = graph
+        .edges()
+        .par_iter()
+        .with_min_len(4096)
+        .map(|&(u, v, w)| {
+            let (u, v) = (u as usize, v as usize);
+            let slack = duals.vertex[u] + duals.vertex[v] + 2 * inside(u, v) - 2 * w;
+            if w <= 0 {
+                0
+            } else if slack < 0 {
+                -1
+            } else {
+                i8::from(matching.mate[u] == Some(v as u32) && slack == 0)
+            }
+        })
+        .collect();
     let mut tight_matched = vec![false; n];
-    for (k, &(u, v, w)) in graph.edges().iter().enumerate() {
-        if w <= 0 {
-            continue;
-        }
-        let (u, v) = (u as usize, v as usize);
-        let slack = duals.vertex[u] + duals.vertex[v] + 2 * inside(u, v) - 2 * w;
-        if slack < 0 {
+    for (k, (&(u, v, w), &c)) in graph.edges().iter().zip(&verdict).enumerate() {
+        if c < 0 {
+            let slack = duals.vertex[u as usize] + duals.vertex[v as usize] + 2 * inside(u as usize, v as usize) - 2 * w;
             return fail(format!("edge {k} ({u}, {v}) is not covered: slack {slack}"));
         }
-        if matching.mate[u] == Some(v as u32) && slack == 0 {
-            tight_matched[u] = true;
-            tight_matched[v] = true;
+        if c > 0 {
+            tight_matched[u as usize] = true;
+            tight_matched[v as usize] = true;
         }
     }
     for (u, &tight) in tight_matched.iter().enumerate() {
