@@ -187,12 +187,19 @@ fn candidate_pairs(mesh: &PolyMesh, vertex_faces: &VertexFaces) -> Vec<Candidate
     blocks.concat()
 }
 
-#[derive(Debug)]
+/// A candidate that passed the prefilter: its index in the candidate pairs, and its weight.
+#[derive(Clone, Copy, Debug)]
 struct Candidate {
-    t0: u32,
-    t1: u32,
-    quad: [u32; 4],
+    pair: u32,
     weight: f64,
+}
+
+impl CandidatePair {
+    /// The merged quad: u→v runs in triangle (u, v, w), v→u in (v, u, x), so u, x, v, w keeps
+    /// both triangles' winding.
+    fn quad(&self) -> [u32; 4] {
+        [self.u, self.x, self.v, self.w]
+    }
 }
 
 /// A face's unit Newell normal (zero if degenerate) and area, read together.
@@ -221,10 +228,10 @@ enum RingPca {
     Faces,
 }
 
-/// The verdict of the prefilter on one candidate.
-#[derive(Debug)]
+/// The verdict of the prefilter on one candidate: its weight, or the rule it broke.
+#[derive(Clone, Copy, Debug, PartialEq)]
 enum Verdict {
-    Keep(Candidate),
+    Keep(f64),
     Normals,
     Degenerate,
     Angle,
@@ -272,15 +279,13 @@ fn weigh(mesh: &PolyMesh, vertex_faces: &VertexFaces, pairs: &[CandidatePair], c
         .with_min_len(1024)
         .map_init(
             || (Vec::new(), Vec::new()),
-            |(ring_normals, ring_areas), &CandidatePair { f0, f1, u, v, w, x }| {
+            |(ring_normals, ring_areas), pair| {
+                let &CandidatePair { f0, f1, u, v, .. } = pair;
                 let (t0, t1) = (faces[f0 as usize], faces[f1 as usize]);
                 if t0.normal.dot(&t1.normal) <= 0.0 {
                     return Verdict::Normals;
                 }
-                // u→v runs in triangle (u, v, w), v→u in (v, u, x): the quad u, x, v, w keeps
-                // both triangles' winding.
-                let quad = [u, x, v, w];
-                let pts = quad.map(|i| mesh.position(i));
+                let pts = pair.quad().map(|i| mesh.position(i));
                 let angles = match quad_check.check(&pts) {
                     Ok(angles) => angles,
                     Err(Rejection::Degenerate) => return Verdict::Degenerate,
@@ -311,7 +316,7 @@ fn weigh(mesh: &PolyMesh, vertex_faces: &VertexFaces, pairs: &[CandidatePair], c
                 };
                 let dir = (mesh.position(v) - mesh.position(u)).normalize();
                 let weight = config.alpha_angle * q_angle_of(&angles) + config.alpha_align * q_align(&dir, principal);
-                Verdict::Keep(Candidate { t0: f0, t1: f1, quad, weight })
+                Verdict::Keep(weight)
             },
         )
         .collect();
@@ -364,11 +369,16 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
 
     let t_weights_start = Instant::now();
     let (faces, verdicts) = weigh(mesh, &vertex_faces, &pairs, config, RingPca::Moments);
+    let to_int = |w: f64| 2 * (w * WEIGHT_SCALE).round() as i64;
     let mut rejected = Rejections::default();
     let mut candidates = Vec::with_capacity(pairs.len());
-    for v in verdicts {
+    let mut edges = Vec::with_capacity(pairs.len());
+    for (k, (v, pair)) in verdicts.into_iter().zip(&pairs).enumerate() {
         match v {
-            Verdict::Keep(c) => candidates.push(c),
+            Verdict::Keep(weight) => {
+                candidates.push(Candidate { pair: k as u32, weight });
+                edges.push((pair.f0, pair.f1, to_int(weight)));
+            }
             Verdict::Normals => rejected.normals += 1,
             Verdict::Degenerate => rejected.degenerate += 1,
             Verdict::Angle => rejected.angle += 1,
@@ -379,8 +389,7 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
     let t_weights = t_weights_start.elapsed().as_secs_f64();
 
     let t_matching_start = Instant::now();
-    let to_int = |w: f64| 2 * (w * WEIGHT_SCALE).round() as i64;
-    let graph = Graph::new(mesh.n_faces(), candidates.iter().map(|c| (c.t0, c.t1, to_int(c.weight))).collect())?;
+    let graph = Graph::new(mesh.n_faces(), edges)?;
     let (matching, optimal) = match config.strategy {
         Strategy::Global => {
             let (m, duals) = max_weight_matching(&graph);
@@ -400,8 +409,9 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
     // For each matched pair, its best candidate (two triangles can share two edges).
     let mut chosen: Vec<Option<usize>> = vec![None; mesh.n_faces()];
     for (k, c) in candidates.iter().enumerate() {
-        if matching.mate[c.t0 as usize] == Some(c.t1) {
-            let lo = c.t0.min(c.t1) as usize;
+        let CandidatePair { f0, f1, .. } = pairs[c.pair as usize];
+        if matching.mate[f0 as usize] == Some(f1) {
+            let lo = f0.min(f1) as usize;
             let better = chosen[lo].is_none_or(|j| to_int(c.weight) > to_int(candidates[j].weight));
             if better {
                 chosen[lo] = Some(k);
@@ -417,9 +427,10 @@ pub fn tri_to_quad(mesh: &PolyMesh, config: &Tri2QuadConfig) -> Result<Tri2Quad,
         match (pick, matching.mate[f]) {
             (Some(k), _) => {
                 let c = &candidates[k];
-                let mut quad = c.quad;
+                let pair = &pairs[c.pair as usize];
+                let mut quad = pair.quad();
                 let pts = quad.map(|i| mesh.position(i));
-                if newell_normal(&pts).dot(&(faces[c.t0 as usize].normal + faces[c.t1 as usize].normal)) < 0.0 {
+                if newell_normal(&pts).dot(&(faces[pair.f0 as usize].normal + faces[pair.f1 as usize].normal)) < 0.0 {
                     quad.reverse();
                     flipped += 1;
                 }
@@ -507,11 +518,10 @@ mod tests {
             for (k, (a, b)) in fast.iter().zip(&reference).enumerate() {
                 match (a, b) {
                     (Verdict::Keep(a), Verdict::Keep(b)) => {
-                        assert_eq!((a.t0, a.t1, a.quad), (b.t0, b.t1, b.quad), "{name}: candidate {k}");
-                        assert!((a.weight - b.weight).abs() < 1e-12, "{name}: candidate {k}: {} against {}", a.weight, b.weight);
+                        assert!((a - b).abs() < 1e-12, "{name}: candidate {k}: {a} against {b}");
                         compared += 1;
                     }
-                    (a, b) => assert_eq!(std::mem::discriminant(a), std::mem::discriminant(b), "{name}: candidate {k}"),
+                    (a, b) => assert_eq!(a, b, "{name}: candidate {k}"),
                 }
             }
         }
