@@ -249,6 +249,11 @@ pub(super) fn solve(n: usize, edges: &[Edge], mode: Mode) -> Solution {
     Solution { mate, dual: s.node[..n].iter().map(|x| x.dual).collect(), blossoms }
 }
 
+/// `rayon::join(a, b)` if `parallel`, else `(a(), b())` on this thread.
+fn join_if<A: Send, B: Send>(parallel: bool, a: impl FnOnce() -> A + Send, b: impl FnOnce() -> B + Send) -> (A, B) {
+    if parallel { rayon::join(a, b) } else { (a(), b()) }
+}
+
 /// An edge in the opening's order: `key = W − weight`, then edge index `k`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 struct OpeningEdge {
@@ -260,8 +265,8 @@ struct OpeningEdge {
 
 /// The edges in the order `(W − weight, index)`, heaviest first, ties by index, sorted lazily:
 /// the opening usually stops after a small share of the edges (a sixth on an isotropic
-/// sphere), so the edges are bucketed by the top 11 bits of their key in one stable counting
-/// pass, and each bucket is sorted only when the opening reaches it. The sequence is that of
+/// sphere), so the edges are bucketed by the top bits of their key (up to 11) in one stable
+/// counting pass, and each bucket is sorted only when the opening reaches it. The sequence is that of
 /// [`opening_order_reference`], the full comparison sort (the tests compare the two).
 #[derive(Debug)]
 struct OpeningOrder {
@@ -273,19 +278,22 @@ struct OpeningOrder {
 }
 
 impl OpeningOrder {
-    const BITS: u32 = 11;
+    /// At most 2^11 buckets, and about one per 8 edges (a graph's components are solved one
+    /// by one, and most are small: their buckets must cost nothing).
+    const MAX_BITS: u32 = 11;
 
     fn new(edges: &[Edge], w_max: i64) -> Self {
         let key = |e: &Edge| w_max - e.2;
+        let bits = (usize::BITS - (edges.len() / 8).leading_zeros()).min(Self::MAX_BITS);
         let lo = edges.iter().map(key).min().unwrap_or(0);
         let range = edges.iter().map(|e| (key(e) - lo) as u64).max().unwrap_or(0);
-        let shift = (64 - range.leading_zeros()).saturating_sub(Self::BITS);
+        let shift = (64 - range.leading_zeros()).saturating_sub(bits);
         let bucket = |key: i64| ((key - lo) as u64 >> shift) as usize;
-        let mut bucket_start = vec![0usize; (1 << Self::BITS) + 1];
+        let mut bucket_start = vec![0usize; (1 << bits) + 1];
         for e in edges {
             bucket_start[bucket(key(e)) + 1] += 1;
         }
-        for b in 0..1 << Self::BITS {
+        for b in 0..1 << bits {
             bucket_start[b + 1] += bucket_start[b];
         }
         let mut fill = bucket_start.clone();
@@ -324,8 +332,10 @@ impl Solver {
         let m = edges.len();
         let max_weight = edges.iter().map(|e| e.2).max().unwrap_or(0).max(0);
         // The neighbour lists (a sequential counting sort) are built on one thread while the
-        // edge, vertex and opening records are made on the other.
-        let ((edge, node, blossombase, opening), (nb_start, neighbend)) = rayon::join(
+        // edge, vertex and opening records are made on the other; small graphs (most components
+        // of a mesh graph that is not connected) on this thread alone.
+        let ((edge, node, blossombase, opening), (nb_start, neighbend)) = join_if(
+            m >= 1 << 14,
             || {
                 let edge: Vec<EdgeRec> = edges.iter().map(|&(i, j, weight)| EdgeRec { ends: [i, j], weight, queued: i64::MAX, allowed: false }).collect();
                 let blossombase: Vec<i64> = (0..n as i64).collect();
