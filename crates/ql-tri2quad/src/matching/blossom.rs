@@ -213,14 +213,17 @@ impl RadixQueue {
 }
 
 /// Runs [`solve`] on a thread with a large stack: blossom recursion (augment, expand) can nest
-/// as deep as the blossom hierarchy, which long chains make deep.
+/// as deep as the blossom hierarchy, which long chains make deep: at most n/2 levels of two
+/// small frames each, so 512 bytes per vertex (16 MiB to 1 GiB). The stack is mapped lazily,
+/// but a 1 GiB one cost about 0.3 ms to set up on a 20,000-triangle mesh, against 6 ms of
+/// matching.
 pub(super) fn solve_on_big_stack(n: usize, edges: &[Edge], mode: Mode) -> Solution {
     if n < 4096 {
         return solve(n, edges, mode);
     }
     std::thread::scope(|s| {
         std::thread::Builder::new()
-            .stack_size(1 << 30)
+            .stack_size((n * 512).clamp(16 << 20, 1 << 30))
             .spawn_scoped(s, || solve(n, edges, mode))
             .expect("spawning the matching thread")
             .join()
