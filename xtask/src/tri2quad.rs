@@ -1,5 +1,6 @@
-//! `cargo xtask bench tri2quad [--sizes 20k,200k,2m]`: the operator on an isotropic sphere and a
-//! triangulated anisotropic quad grid, with per-phase times, quad ratio, OEP and recovery.
+//! `cargo xtask bench tri2quad [--sizes 20k,200k,2m]`: the operator on an isotropic sphere, a
+//! triangulated anisotropic quad grid and the same grid jittered, with per-phase times, quad
+//! ratio, OEP and recovery.
 
 use std::collections::HashSet;
 use std::path::Path;
@@ -110,6 +111,14 @@ pub fn run(args: &[&str]) -> Result<()> {
         let cases = [
             (format!("geodesic sphere F={frequency}"), vec!["geosphere".to_string(), "--frequency".into(), frequency.to_string()], false),
             (format!("grid of {grid} 4:1 quads, random diagonals"), vec!["grid".into(), "--size".into(), "4,1".into(), "--segments".into(), grid.into()], true),
+            // The same grid made irregular: each vertex moved in the plane by up to 0.15 of the
+            // mean edge length per coordinate, so quads are no longer rectangles and merges
+            // compete (the ground truth is the jittered grid before the split).
+            (
+                "the same grid, vertices jittered by 0.15".to_string(),
+                ["grid", "--size", "4,1", "--segments", grid, "--jitter", "0.15", "--jitter-seed", "1"].map(String::from).to_vec(),
+                true,
+            ),
         ];
         for (k, (name, prim, has_truth)) in cases.iter().enumerate() {
             if only.is_some_and(|o| (o == "grid") != *has_truth) {

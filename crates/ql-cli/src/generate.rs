@@ -106,7 +106,17 @@ fn rotated(mesh: ql_mesh::PolyMesh, seed: Option<u64>) -> Result<ql_mesh::PolyMe
     })
 }
 
-pub fn primitive(kind: &Primitive, split_seed: Option<u64>, rotation_seed: Option<u64>, output: &Path) -> Result<()> {
+/// What `quadlink primitive` does to the generated mesh, in this order: jitter its vertices
+/// (fraction of the mean edge length, seed), split its quads (seed), rotate it (seed).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Variation {
+    pub split_seed: Option<u64>,
+    pub rotation_seed: Option<u64>,
+    pub jitter: Option<(f64, u64)>,
+}
+
+pub fn primitive(kind: &Primitive, variation: Variation, output: &Path) -> Result<()> {
+    let Variation { split_seed, rotation_seed, jitter } = variation;
     let mesh = match kind {
         Primitive::Grid { size, segments } => shapes::grid(&shapes::GridParams { size: *size, segments: *segments })?,
         &Primitive::Geosphere { frequency } => shapes::geodesic_sphere(frequency)?,
@@ -129,6 +139,10 @@ pub fn primitive(kind: &Primitive, split_seed: Option<u64>, rotation_seed: Optio
             };
             shapes::extrude(&shapes::ExtrudeParams { polygon: parse_points(polygon, "--polygon")?, height: *height, rings: *rings, caps })?
         }
+    };
+    let mesh = match jitter {
+        Some((amount, seed)) => shapes::jitter(&mesh, amount, seed)?,
+        None => mesh,
     };
     let mesh = match split_seed {
         Some(seed) => shapes::split_quads(&mesh, seed)?,

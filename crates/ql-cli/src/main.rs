@@ -174,6 +174,13 @@ enum Command {
         /// Rotate it by a uniformly random rotation drawn with this seed.
         #[arg(long, global = true)]
         rotation_seed: Option<u64>,
+        /// Move every vertex by a random offset of up to this fraction of the mean edge length
+        /// in each coordinate (before any split), drawn with `--jitter-seed`.
+        #[arg(long, global = true)]
+        jitter: Option<f64>,
+        /// The seed of `--jitter`.
+        #[arg(long, global = true, default_value_t = 0)]
+        jitter_seed: u64,
     },
 }
 
@@ -206,9 +213,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Matching { graph, greedy } => tri2quad::matching(&graph, greedy),
         Command::Render { mesh, output, size, view } => generate::render(&mesh, &output, size, view),
         Command::Goldberg { m, n, output, rotation_seed } => generate::goldberg(m, n, rotation_seed, &output),
-        Command::Primitive { kind, output, split_seed, rotation_seed } => {
+        Command::Primitive { kind, output, split_seed, rotation_seed, jitter, jitter_seed } => {
             let output = output.ok_or_else(|| anyhow::anyhow!("`quadlink primitive` needs `-o OUT`"))?;
-            generate::primitive(&kind, split_seed, rotation_seed, &output)
+            generate::primitive(&kind, generate::Variation { split_seed, rotation_seed, jitter: jitter.map(|j| (j, jitter_seed)) }, &output)
         }
     }
 }

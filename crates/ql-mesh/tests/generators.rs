@@ -141,3 +141,23 @@ fn geodesic_spheres_grids_and_splits() {
     assert_ne!(split, split_quads(&g, 8).unwrap());
     assert_eq!(mesh_stats(&split).orientation_conflicts, 0);
 }
+
+#[test]
+fn jitter_moves_vertices_within_its_radius_and_keeps_faces() {
+    let g = ql_mesh::generators::grid(&ql_mesh::generators::GridParams { size: [4.0, 2.0], segments: [8, 4] }).unwrap();
+    // Every edge of this grid is 0.5 long, so the radius is 0.1.
+    let moved = ql_mesh::generators::jitter(&g, 0.2, 7).unwrap();
+    assert_eq!(moved.faces().collect::<Vec<_>>(), g.faces().collect::<Vec<_>>());
+    let offsets: Vec<f64> = moved.positions().iter().zip(g.positions()).map(|(a, b)| (a - b).amax()).collect();
+    assert!(offsets.iter().all(|&d| d <= 0.1 + 1e-12), "{offsets:?}");
+    // Along the surface: the flat grid stays in its plane.
+    assert!(moved.positions().iter().all(|p| p.z == 0.0));
+    assert!(offsets.iter().any(|&d| d > 0.05), "nothing moved far");
+    // Seeded: the same seed gives the same mesh, another seed another one; amount 0 moves nothing.
+    assert_eq!(ql_mesh::generators::jitter(&g, 0.2, 7).unwrap(), moved);
+    assert_ne!(ql_mesh::generators::jitter(&g, 0.2, 8).unwrap(), moved);
+    assert_eq!(ql_mesh::generators::jitter(&g, 0.0, 7).unwrap().positions(), g.positions());
+    for bad in [-0.1, f64::NAN, f64::INFINITY] {
+        assert!(matches!(ql_mesh::generators::jitter(&g, bad, 7), Err(MeshError::InvalidParameter { .. })), "{bad}");
+    }
+}

@@ -19,5 +19,5 @@ pub use goldberg::{GoldbergParams, geodesic_sphere, goldberg};
 pub use hull::convex_hull;
 pub use primitives::{
     BoxParams, CapStyle, ConeParams, CylinderParams, ExtrudeParams, GridParams, LatheParams, TorusParams, box_mesh,
-    cone, cylinder, extrude, grid, lathe, split_quads, torus,
+    cone, cylinder, extrude, grid, jitter, lathe, split_quads, torus,
 };

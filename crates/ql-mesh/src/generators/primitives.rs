@@ -401,6 +401,49 @@ pub fn grid(p: &GridParams) -> Result<PolyMesh, MeshError> {
     PolyMesh::new(positions, faces)
 }
 
+/// Moves every vertex by a seeded random offset along the surface: uniform in the cube
+/// `[−r, r]³` with `r = amount × the mean edge length`, less its component along the vertex
+/// normal (the sum of its faces' Newell normals), so a flat grid stays flat. Faces and their
+/// order are kept; vertex normals, which would no longer fit, are dropped. Irregular inputs
+/// with known connectivity, for testing and benchmarking `tri2quad` beyond perfect grids.
+///
+/// # Errors
+/// [`MeshError::Invalid`] for an `amount` that is negative or not finite.
+pub fn jitter(mesh: &PolyMesh, amount: f64, seed: u64) -> Result<PolyMesh, MeshError> {
+    if !(amount.is_finite() && amount >= 0.0) {
+        return Err(MeshError::invalid("jitter", "must be a finite, non-negative fraction of the mean edge length"));
+    }
+    let (mut total, mut count) = (0.0, 0usize);
+    let mut normals = vec![nalgebra::Vector3::zeros(); mesh.n_vertices()];
+    for (f, face) in mesh.faces().enumerate() {
+        let n = crate::newell_normal(&mesh.face_positions(f));
+        for (i, &a) in face.iter().enumerate() {
+            total += (mesh.position(face[(i + 1) % face.len()]) - mesh.position(a)).norm();
+            count += 1;
+            normals[a as usize] += n;
+        }
+    }
+    let r = amount * total / count.max(1) as f64;
+    let mut rng = crate::Rng::seed_from_u64(seed);
+    let positions = mesh
+        .positions()
+        .iter()
+        .zip(&normals)
+        .map(|(p, n)| {
+            let offset = nalgebra::Vector3::from_fn(|_, _| (2.0 * rng.next_f64() - 1.0) * r);
+            let len = n.norm();
+            if len > f64::MIN_POSITIVE {
+                let n = n / len;
+                p + offset - n * offset.dot(&n)
+            } else {
+                p + offset
+            }
+        })
+        .collect();
+    let faces = mesh.faces().map(<[u32]>::to_vec).collect();
+    PolyMesh::new(positions, faces)
+}
+
 /// Splits every quad along one of its two diagonals, chosen by a seeded [`Rng`](crate::Rng);
 /// other faces are kept. This makes triangulated quad meshes with known ground truth, the
 /// input the Tri-to-Quad operator must invert.
