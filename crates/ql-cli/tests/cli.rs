@@ -81,6 +81,23 @@ fn primitives_round_trip_through_every_format() {
 }
 
 #[test]
+fn primitive_jitter_keeps_the_grid_and_the_split() {
+    let dir = tempfile::tempdir().unwrap();
+    let (truth, tri) = (dir.path().join("truth.obj"), dir.path().join("tri.obj"));
+    let grid = ["primitive", "grid", "--size", "4,1", "--segments", "8,4", "--jitter", "0.15", "--jitter-seed", "3"];
+    run_ok(&[&grid[..], &["-o", truth.to_str().unwrap()]].concat());
+    run_ok(&[&grid[..], &["--split-seed", "1", "-o", tri.to_str().unwrap()]].concat());
+    let (a, b) = (info_json(&truth), info_json(&tri));
+    assert_eq!((a["quads"].as_u64(), b["triangles"].as_u64()), (Some(32), Some(64)));
+    // The same jitter before the split: both files hold the same moved vertices, still flat.
+    assert_eq!(a["bbox_min"], b["bbox_min"]);
+    assert_eq!(a["bbox_max"][2], 0.0);
+    assert_ne!(a["bbox_max"], serde_json::json!([2.0, 0.5, 0.0]), "nothing moved");
+    let bad = run(&["primitive", "grid", "--jitter=-1", "-o", dir.path().join("bad.obj").to_str().unwrap()]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("jitter"));
+}
+
+#[test]
 fn info_table_is_readable() {
     let dir = tempfile::tempdir().unwrap();
     let t = dir.path().join("torus.ply");
