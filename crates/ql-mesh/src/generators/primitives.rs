@@ -408,7 +408,7 @@ pub fn grid(p: &GridParams) -> Result<PolyMesh, MeshError> {
 /// with known connectivity, for testing and benchmarking `tri2quad` beyond perfect grids.
 ///
 /// # Errors
-/// [`MeshError::Invalid`] for an `amount` that is negative or not finite.
+/// [`MeshError::InvalidParameter`] for an `amount` that is negative or not finite.
 pub fn jitter(mesh: &PolyMesh, amount: f64, seed: u64) -> Result<PolyMesh, MeshError> {
     if !(amount.is_finite() && amount >= 0.0) {
         return Err(MeshError::invalid("jitter", "must be a finite, non-negative fraction of the mean edge length"));

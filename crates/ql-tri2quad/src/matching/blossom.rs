@@ -270,7 +270,7 @@ struct OpeningEdge {
 /// the opening usually stops after a small share of the edges (a sixth on an isotropic
 /// sphere), so the edges are bucketed by the top bits of their key (up to 11) in one stable
 /// counting pass, and each bucket is sorted only when the opening reaches it. The sequence is that of
-/// [`opening_order_reference`], the full comparison sort (the tests compare the two).
+/// `opening_order_reference`, the full comparison sort (the tests compare the two).
 #[derive(Debug)]
 struct OpeningOrder {
     items: Vec<OpeningEdge>,
