@@ -99,5 +99,6 @@ pub fn run(args: &[&str]) -> Result<()> {
         machine(),
         if dev { " --dev" } else { "" },
     );
-    update_section("models", &body)
+    // The release profile's table has its own section, so the two profiles' runs stand side by side.
+    update_section(if dev { "models" } else { "models-release" }, &body)
 }
