@@ -66,7 +66,7 @@ pub struct Rejections {
 /// Seconds spent in each phase.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Timings {
-    /// Half-edge construction and candidate enumeration.
+    /// The vertex-face table and candidate enumeration.
     pub candidates: f64,
     /// Prefilter and weights (including the one-ring PCA).
     pub weights: f64,

@@ -67,29 +67,23 @@ pub fn verify_optimal(graph: &Graph, matching: &Matching, duals: &Duals) -> Resu
         }
         chain[u].iter().zip(&chain[v]).take_while(|(a, b)| a == b).map(|(&b, _)| duals.blossoms[b as usize].1).sum()
     };
+    let slack = |u: u32, v: u32, w: i64| duals.vertex[u as usize] + duals.vertex[v as usize] + 2 * inside(u as usize, v as usize) - 2 * w;
     // Conditions 3 and 4, the edges in parallel: per edge, -1 if it is not covered, 1 if it is
     // matched and tight; the first uncovered edge in edge order is the one reported.
     let verdict: Vec<i8> = graph
         .edges()
         .par_iter()
         .with_min_len(4096)
-        .map(|&(u, v, w)| {
-            let (u, v) = (u as usize, v as usize);
-            let slack = duals.vertex[u] + duals.vertex[v] + 2 * inside(u, v) - 2 * w;
-            if w <= 0 {
-                0
-            } else if slack < 0 {
-                -1
-            } else {
-                i8::from(matching.mate[u] == Some(v as u32) && slack == 0)
-            }
+        .map(|&(u, v, w)| match slack(u, v, w) {
+            _ if w <= 0 => 0,
+            s if s < 0 => -1,
+            s => i8::from(matching.mate[u as usize] == Some(v) && s == 0),
         })
         .collect();
     let mut tight_matched = vec![false; n];
     for (k, (&(u, v, w), &c)) in graph.edges().iter().zip(&verdict).enumerate() {
         if c < 0 {
-            let slack = duals.vertex[u as usize] + duals.vertex[v as usize] + 2 * inside(u as usize, v as usize) - 2 * w;
-            return fail(format!("edge {k} ({u}, {v}) is not covered: slack {slack}"));
+            return fail(format!("edge {k} ({u}, {v}) is not covered: slack {}", slack(u, v, w)));
         }
         if c > 0 {
             tight_matched[u as usize] = true;
