@@ -11,7 +11,8 @@
 //! - Decoding, batch 1: `--decode-tokens` steps through the host decoder ([`HostHourglass`],
 //!   sampling's default; with all logits, and with only one axis's logits as under the
 //!   grammar's mask) and through the KV-cached tensor step on the device, `--long-tokens`
-//!   masked host steps (a whole tiny-preset sequence), and `--uncached-tokens` steps by a full
+//!   masked host steps (a whole tiny-preset sequence), the masked runs again with each step
+//!   split over two threads, and `--uncached-tokens` steps by a full
 //!   forward pass over the prefix; each reads the logits back to the host as sampling does (the
 //!   tokens fed are fixed, so the figure is the model's).
 
@@ -96,8 +97,8 @@ fn main() -> Result<()> {
     // coordinate ids in turn (what it allows inside a point).
     let v = vocab.size() as usize;
     let masks: Vec<Vec<bool>> = (0..3).map(|axis| (0..v).map(|id| id / 1024 == axis).collect()).collect();
-    let host_run = |n: usize, masked: bool| -> Result<f64> {
-        let mut state = host.start(&context)?;
+    let host_run = |n: usize, masked: bool, threads: usize| -> Result<f64> {
+        let mut state = host.start_threads(&context, threads)?;
         let start = Instant::now();
         for t in 0..n {
             let id = if t == 0 { vocab.bos() } else { examples[0].tokens[t % SEQ] };
@@ -105,13 +106,17 @@ fn main() -> Result<()> {
         }
         Ok(n as f64 / start.elapsed().as_secs_f64())
     };
-    let host_tps = host_run(decode_tokens, false)?;
-    let host_masked_tps = host_run(decode_tokens, true)?;
-    let host_long_tps = host_run(long_tokens.min(host.max_tokens()), true)?;
+    let long = long_tokens.min(host.max_tokens());
+    let host_tps = host_run(decode_tokens, false, 1)?;
+    let host_masked_tps = host_run(decode_tokens, true, 1)?;
+    let host_long_tps = host_run(long, true, 1)?;
+    // One sequence with its step split over two threads (the same logits).
+    let host_threads_masked_tps = host_run(decode_tokens, true, 2)?;
+    let host_threads_long_tps = host_run(long, true, 2)?;
     // Two sequences at once, one per thread, each on one thread.
     let two = std::thread::scope(|s| {
-        let a = s.spawn(|| host_run(decode_tokens, true));
-        let b = s.spawn(|| host_run(decode_tokens, true));
+        let a = s.spawn(|| host_run(decode_tokens, true, 1));
+        let b = s.spawn(|| host_run(decode_tokens, true, 1));
         (a.join(), b.join())
     });
     let host_two_tps = match two {
@@ -146,8 +151,10 @@ fn main() -> Result<()> {
         "decode_host_masked_tokens_per_s": host_masked_tps,
         "decode_host_two_sequences_tokens_per_s": host_two_tps,
         "host_setup_s": host_setup_s,
-        "long_tokens": long_tokens.min(host.max_tokens()),
+        "long_tokens": long,
         "decode_host_long_tokens_per_s": host_long_tps,
+        "decode_host_two_threads_masked_tokens_per_s": host_threads_masked_tps,
+        "decode_host_two_threads_long_tokens_per_s": host_threads_long_tps,
         "uncached_tokens": uncached_tokens,
         "decode_uncached_tokens_per_s": uncached_tps,
     });

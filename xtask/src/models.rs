@@ -66,7 +66,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let fmt = |v: Option<f64>, digits: usize| v.map_or("–".to_string(), |v| format!("{v:.digits$}"));
     let torch_tps = rows.iter().find(|(n, _)| n.starts_with("PyTorch")).and_then(|(_, j)| num(j, "train_tokens_per_s"));
     let mut table = String::from(
-        "| backend | parameters | first step (s) | training s/step | training tokens/s | × PyTorch | host decoder, masked | host, all logits | host, 3,000 tokens | host, 2 sequences at once | device KV cache | no cache |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| backend | parameters | first step (s) | training s/step | training tokens/s | × PyTorch | host decoder, masked | host, all logits | host, 3,000 tokens | host on 2 threads, masked | host on 2 threads, 3,000 tokens | host, 2 sequences at once | device KV cache | no cache |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (name, j) in &rows {
         let tps = num(j, "train_tokens_per_s");
@@ -75,7 +75,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             _ => "–".into(),
         };
         table.push_str(&format!(
-            "| {name} | {} | {} | {} | {} | {ratio} | {} | {} | {} | {} | {} | {} |\n",
+            "| {name} | {} | {} | {} | {} | {ratio} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             fmt(num(j, "params"), 0),
             fmt(num(j, "warmup_step_s"), 1),
             fmt(num(j, "train_step_s"), 2),
@@ -83,6 +83,8 @@ pub fn run(args: &[&str]) -> Result<()> {
             fmt(num(j, "decode_host_masked_tokens_per_s"), 0),
             fmt(num(j, "decode_host_tokens_per_s"), 0),
             fmt(num(j, "decode_host_long_tokens_per_s"), 0),
+            fmt(num(j, "decode_host_two_threads_masked_tokens_per_s"), 0),
+            fmt(num(j, "decode_host_two_threads_long_tokens_per_s"), 0),
             fmt(num(j, "decode_host_two_sequences_tokens_per_s"), 0),
             fmt(num(j, "decode_cached_tokens_per_s"), 0),
             fmt(num(j, "decode_uncached_tokens_per_s"), 0),
@@ -94,7 +96,8 @@ pub fn run(args: &[&str]) -> Result<()> {
          said; `CUBECL_AUTOTUNE_LEVEL=minimal`). \"× PyTorch\" is how many times PyTorch's training throughput exceeds burn's. \
          Host decoder: `HostHourglass` (sampling's default; the weights read from the backend's device once), computing only \
          one axis's logits as under the grammar's mask (\"masked\") or all of them; \"3,000 tokens\": masked, over a whole \
-         tiny-preset sequence; \"2 sequences at once\": the sum of two masked runs on two threads. \"device KV cache\": \
+         tiny-preset sequence; \"on 2 threads\": one sequence, each step split over two threads \
+         (`HostHourglass::start_threads`, the same logits); \"2 sequences at once\": the sum of two masked runs, one per thread. \"device KV cache\": \
          `Hourglass::step` as tensor operations on the backend; \"no cache\": a full forward pass per token.\n\n{table}\n",
         machine(),
         if dev { " --dev" } else { "" },

@@ -31,6 +31,9 @@ pub enum ModelError {
     /// A sampled sequence that the grammar rejects (a bug: the grammar mask should prevent it).
     #[error("sampling: {0}")]
     Token(#[from] ql_token::TokenError),
+    /// A thread of the host decoder that cannot be started or that stopped.
+    #[error("host decoder: {0}")]
+    Thread(String),
     /// An invalid configuration value.
     #[error("config: {0}")]
     Config(String),

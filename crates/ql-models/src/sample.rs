@@ -58,6 +58,10 @@ pub struct SamplerConfig {
     /// Which decoder computes the logits (all three give the same tokens).
     #[config(default = "DecodePath::Host")]
     pub decoder: DecodePath,
+    /// Threads of the host decoder: 0 takes one per core, and it uses at most
+    /// [`LANES`](crate::host::LANES); the tokens are the same for every count.
+    #[config(default = 0)]
+    pub threads: usize,
 }
 
 impl SamplerConfig {
@@ -178,7 +182,7 @@ pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, voca
     let mut decoder = match config.decoder {
         DecodePath::Host => {
             let host = HostHourglass::new(&model.decoder);
-            let state = host.start(&context)?;
+            let state = host.start_threads(&context, config.threads)?;
             Decoder::Host(host, state)
         }
         DecodePath::Device => Decoder::Device(model.start(1, device)),

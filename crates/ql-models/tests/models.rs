@@ -128,6 +128,38 @@ fn host_decoding_matches_the_full_forward_pass() {
     assert!(host.start(&batch2).is_err(), "host decoding takes one sequence");
 }
 
+#[test]
+fn host_decoding_on_two_threads_is_bit_exact() {
+    let device = device();
+    let vocab = Vocab::default();
+    let model = init_seeded(&device, 7, || small_config(vocab).init(&device));
+    let context = model.context(points_tensor(&random_points(64, 8), &device), None);
+    // 40 tokens: 14 short-level steps, ending mid-group.
+    let tokens = random_tokens(40, vocab, 9);
+    let v = vocab.size() as usize;
+    let host = HostHourglass::new(&model.decoder);
+    let mut one = host.start_threads(&context, 1).expect("a context of batch 1");
+    let mut two = host.start_threads(&context, 2).expect("a helper thread");
+    assert_eq!((one.threads(), two.threads()), (1, 2));
+    for (t, &id) in tokens.iter().enumerate() {
+        // Every third step masked to one axis, one step in seven fully masked (a forced <pad>).
+        let mask: Vec<bool> = (0..v).map(|i| t % 7 != 6 && i / 1024 == t % 3).collect();
+        let mask = (t % 2 == 1).then_some(mask.as_slice());
+        let a = host.step_masked(id as u32, mask, &mut one).expect("a valid step").to_vec();
+        let b = host.step_masked(id as u32, mask, &mut two).expect("a valid step");
+        let same = a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        assert!(same, "token {t}: two threads give other logits (max difference {})", max_abs_diff(&a, b));
+    }
+    // Bad input is an error on the threaded state too, and leaves it usable.
+    assert!(host.step(vocab.size(), &mut two).is_err());
+    assert!(host.step_masked(0, Some(&[true; 3]), &mut two).is_err());
+    assert!(host.step(0, &mut two).is_ok());
+    // A state dropped mid-sequence stops its helper (the test would hang otherwise).
+    let mut dropped = host.start_threads(&context, 0).expect("one thread per core");
+    host.step(1, &mut dropped).expect("a valid step");
+    drop(dropped);
+}
+
 /// The four overfitting meshes: a cube, a 2×1×1 box, a hexagonal prism and a 6×3 torus, each
 /// normalised to [-1, 1]^3.
 fn four_meshes() -> Vec<(String, PolyMesh)> {
