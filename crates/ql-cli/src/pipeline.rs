@@ -61,6 +61,10 @@ pub struct Options {
     /// burn backend: flex (CPU), ndarray (CPU) or wgpu (GPU), as built.
     #[arg(long, default_value = "flex")]
     backend: String,
+    /// Threads of the anchor decoder (0: one per core; it uses at most 2). The output is the
+    /// same for every count; 1 suits runs of one process per core.
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
 }
 
 /// The folder `--model` names, or `$QUADLINK_MODEL`, or the repository's own model.
@@ -163,7 +167,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     };
     let cloud: Vec<f32> = positions.iter().zip(&normals).flat_map(|(p, n)| [p.x, p.y, p.z, n.x, n.y, n.z].map(|v| v as f32)).collect();
 
-    let sampler = SamplerConfig::new().with_seed(a.seed).with_temperature(a.temperature).with_top_k(a.top_k).with_top_p(a.top_p);
+    let sampler = SamplerConfig::new().with_seed(a.seed).with_temperature(a.temperature).with_top_k(a.top_k).with_top_p(a.top_p).with_threads(a.threads);
     let bar = spinner("stage I and II: anchors and their links")?;
     let p = model.predict(&cloud, a.topology.map(|t| t as f32 / T_MAX), &sampler)?;
     bar.finish_and_clear();

@@ -84,6 +84,18 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
         .unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     assert!(ql_mesh::read_mesh(&from_cloud).unwrap().n_faces() > 0);
+    // Sampled (not greedy) decoding gives the same mesh on one thread and on two.
+    let on = |threads: &str| {
+        let out = dir.path().join(format!("threads-{threads}.obj"));
+        let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+            .args(["generate", cloud.to_str().unwrap(), "-o", out.to_str().unwrap(), "--model", model.to_str().unwrap()])
+            .args(["--seed", "3", "--threads", threads])
+            .output()
+            .unwrap();
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        std::fs::read(&out).unwrap()
+    };
+    assert_eq!(on("1"), on("2"), "the output depends on the thread count");
     let refused = Command::new(env!("CARGO_BIN_EXE_quadlink"))
         .args(["generate", cloud.to_str().unwrap(), "-o", cloud.to_str().unwrap(), "--model", model.to_str().unwrap()])
         .output()
