@@ -136,7 +136,7 @@ impl HostLinear {
 
 /// `y += x · W[:, from..from + y.len()]` for a row-major `W` of `n` columns, four rows at a
 /// time (so each output is loaded and stored once per four rows). Plain multiplies and adds:
-/// fused multiply-adds chain four roundings' latency per output and were slower here.
+/// fused multiply-adds (`f32::mul_add`) were slower here (docs/BENCHMARKS.md).
 #[inline(always)]
 fn accumulate(weight: &[f32], n: usize, from: usize, x: &[f32], y: &mut [f32]) {
     let len = y.len();
