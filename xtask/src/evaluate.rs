@@ -1,5 +1,5 @@
 //! `cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--limit N]
-//! [--seed S] [--temperature T] [--release] [--no-docs]`: the paper's Table 1 columns for a
+//! [--seed S] [--temperature T] [--section KEY] [--release] [--no-docs]`: the paper's Table 1 columns for a
 //! model on a dataset's test split (or, with `--split train`, on what it was trained on).
 //!
 //! For every row of the split of `DIR/manifest.tsv`, `quadlink generate` makes a mesh from the test
@@ -8,7 +8,8 @@
 //! the test mesh (both normalised by its box, 100,000 samples, IoU on 128³). The per-shape
 //! table, the means and the failures (no face assembled) go to `OUT/table1.csv`,
 //! `OUT/table1.md`, and unless `--no-docs` into the `results:table1-DATASET-SPLIT` section of
-//! `docs/RESULTS.md`.
+//! `docs/RESULTS.md` (`--section KEY` names another, `results:KEY`, so that a second model's
+//! table on the same split does not replace the first's).
 //!
 //! With `--ablation`, the paper's Table 2 instead: Stage III on each shape's own (ground-truth)
 //! anchors, retrieving in Euclidean space or in the model's learned link embedding, with the
@@ -33,12 +34,13 @@ use serde_json::Value;
 
 use crate::bench::{machine, root, target_dir, update_doc_section};
 
-const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--limit N] [--seed S] [--temperature T] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
+const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--limit N] [--seed S] [--temperature T] [--section KEY] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
     let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, "0".to_string(), false, true);
     let mut split = "test".to_string();
     let mut ablation = false;
+    let mut section = None;
     let (mut tokenisation, mut target, mut max_epochs) = (false, 0.1f64, 200usize);
     let mut it = args.iter();
     while let Some(&flag) = it.next() {
@@ -58,6 +60,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             "--target" => target = value()?.parse().context("--target")?,
             "--max-epochs" => max_epochs = value()?.parse().context("--max-epochs")?,
             "--no-docs" => docs = false,
+            "--section" => section = Some(value()?.to_string()),
             _ => bail!("unknown option `{flag}`\n{USAGE}"),
         }
     }
@@ -196,7 +199,8 @@ pub fn run(args: &[&str]) -> Result<()> {
     std::fs::write(out.join("table1.md"), &body)?;
     println!("{body}");
     if docs {
-        update_doc_section("docs/RESULTS.md", "results", &format!("table1-{name}-{split}"), &body)?;
+        let key = section.unwrap_or_else(|| format!("table1-{name}-{split}"));
+        update_doc_section("docs/RESULTS.md", "results", &key, &body)?;
     }
     Ok(())
 }
