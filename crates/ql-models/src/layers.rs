@@ -160,7 +160,7 @@ impl Attention {
         if let Some(mask) = mask {
             scores = scores.mask_fill(mask, MASKED);
         }
-        let weights = softmax(scores, 3);
+        let weights = softmax_last(scores);
         self.output.forward(Self::merge(weights.matmul(v)))
     }
 
@@ -201,6 +201,30 @@ impl Attention {
         let q = self.split(self.query.forward(x));
         self.attend(q, context.0.clone(), context.1.clone(), None)
     }
+}
+
+/// Softmax over the last axis of `x`, with the same value and gradient as burn's [`softmax`]
+/// but cheaper to train through.
+///
+/// Under autodiff, burn 0.22 records `softmax` as five operations (max, subtract, `exp`, sum,
+/// divide), and the `exp` runs element by element through libm: about a tenth of a tiny-preset
+/// training step on flex went to `expf` (`perf`). Here the value comes from the inner
+/// backend's own softmax (flex fuses it, with a vectorised `exp`), taken as a constant `y`, and
+/// the gradient is attached through `z = x − detach(x)`, which is zero with the identity as its
+/// gradient:
+///
+/// `f = y ⊙ (z − Σⱼ yⱼ zⱼ) + y`, so `f = y` exactly and `∂f/∂x = diag(y) − y yᵀ`, the
+/// softmax Jacobian; the graph holds only multiplications, subtractions and a sum. Outside
+/// autodiff (or on an untracked tensor) this is `softmax` itself. The test
+/// `softmax_last_matches_burns_softmax_in_value_and_gradient` compares the two.
+pub fn softmax_last<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    if !x.is_tracked() {
+        return softmax(x, D - 1);
+    }
+    let y = softmax(x.clone().inner(), D - 1).autodiff();
+    let z = x.clone() - x.detach();
+    let s = (y.clone() * z.clone()).sum_dim(D - 1);
+    y.clone() * (z - s) + y
 }
 
 /// The position-wise feed-forward: linear, GELU, linear.

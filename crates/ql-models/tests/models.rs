@@ -396,3 +396,36 @@ fn half_precision_exports_load_and_give_nearly_the_same_logits() {
     let diff = max_abs_diff(&la, &lb);
     assert!(diff > 0.0 && diff < 0.05, "f16 weights moved the logits by {diff}");
 }
+
+#[test]
+fn softmax_last_matches_burns_softmax_in_value_and_gradient() {
+    use burn::tensor::activation::softmax;
+    use ql_models::layers::softmax_last;
+    let shape = [2, 3, 5, 7];
+    let n: usize = shape.iter().product();
+    let mut rng = ql_mesh::Rng::seed_from_u64(17);
+    // Scores as attention makes them, some masked (the finite mask value), one row fully.
+    let mut scores: Vec<f32> = (0..n).map(|_| (rng.next_f64() * 8.0 - 4.0) as f32).collect();
+    for (i, s) in scores.iter_mut().enumerate() {
+        if i % 7 > 4 || i / 7 == 3 {
+            *s = -1.0e9;
+        }
+    }
+    let weights: Vec<f32> = (0..n).map(|_| (rng.next_f64() * 2.0 - 1.0) as f32).collect();
+    let device = device().autodiff();
+    let run = |f: &dyn Fn(Tensor<4>) -> Tensor<4>| {
+        let x = Tensor::<4>::from_data(TensorData::new(scores.clone(), shape), &device).require_grad();
+        let w = Tensor::<4>::from_data(TensorData::new(weights.clone(), shape), &device);
+        let y = f(x.clone());
+        let grads = (y.clone() * w).sum().backward();
+        (to_vec(y.detach()), to_vec(x.grad(&grads).expect("x requires its gradient")))
+    };
+    let (y, g) = run(&|x| softmax_last(x));
+    let (y_ref, g_ref) = run(&|x| softmax(x, 3));
+    assert!(max_abs_diff(&y, &y_ref) < 1e-6, "values differ by {}", max_abs_diff(&y, &y_ref));
+    assert!(max_abs_diff(&g, &g_ref) < 1e-6, "gradients differ by {}", max_abs_diff(&g, &g_ref));
+    assert!(g.iter().any(|v| v.abs() > 1e-3), "a gradient this small tests nothing");
+    // Without autodiff it is burn's softmax itself.
+    let plain = Tensor::<4>::from_data(TensorData::new(scores.clone(), shape), &device.clone().inner());
+    assert_eq!(to_vec(softmax_last(plain.clone())), to_vec(softmax(plain, 3)));
+}
