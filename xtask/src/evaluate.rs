@@ -64,6 +64,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             _ => bail!("unknown option `{flag}`\n{USAGE}"),
         }
     }
+    ensure!(section.is_none() || !(tokenisation || ablation), "--section names a Table 1 section; --ablation and --tokenisation write their own");
     if tokenisation {
         let data = data.context(USAGE)?;
         return tokenisation_ablation(&data, target, max_epochs, docs, &format!("cargo xtask eval {}", args.join(" ")));
