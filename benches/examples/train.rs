@@ -6,8 +6,16 @@
 //! train anchors|links --data DIR --out RUN [--preset tiny|paper] [--backend flex|ndarray|wgpu]
 //!       [--epochs E | --steps N] [--batch B] [--lr X] [--warmup N] [--seed S]
 //!       [--checkpoint-every K] [--topology] [--layout L] [--shared-vocab]
-//!       [--stop-below X] [--no-checkpoint]
+//!       [--bucket W] [--init-from RUN0] [--stop-below X] [--no-checkpoint]
 //! ```
+//!
+//! `--bucket W` (Stage I) batches sequences of similar length: the shuffled epoch is cut into
+//! windows of `W` batches, each sorted by length, and the batches are shuffled again
+//! (`ql_models::train::epoch_batches`), which saves the padding of datasets whose lengths vary.
+//! `--init-from RUN0` starts this run from the last checkpoint of run `RUN0` (its weights and
+//! optimiser state; the model configuration must be the one this command resolves) with this
+//! command's own steps and learning-rate schedule, counted from 0: training on, or fine-tuning,
+//! without touching `RUN0`, which `run.json` names with its step and data.
 //!
 //! `--layout single|dual|dual-separate|single-separate` and `--shared-vocab` pick the anchor
 //! vocabulary (the paper's tokenisation ablation; default: axis-aware `single-separate`).
@@ -57,6 +65,8 @@ struct Args {
     vocab: Vocab,
     stop_below: Option<f64>,
     no_checkpoint: bool,
+    bucket: Option<usize>,
+    init_from: Option<PathBuf>,
 }
 
 fn parse() -> Result<Args> {
@@ -84,6 +94,8 @@ fn parse() -> Result<Args> {
         vocab: Vocab::default(),
         stop_below: None,
         no_checkpoint: false,
+        bucket: None,
+        init_from: None,
     };
     let mut it = rest.iter();
     while let Some(flag) = it.next() {
@@ -114,6 +126,8 @@ fn parse() -> Result<Args> {
             "--shared-vocab" => a.vocab.axis_aware = false,
             "--stop-below" => a.stop_below = Some(value()?.parse().context("--stop-below")?),
             "--no-checkpoint" => a.no_checkpoint = true,
+            "--bucket" => a.bucket = Some(value()?.parse().context("--bucket")?),
+            "--init-from" => a.init_from = Some(PathBuf::from(value()?)),
             other => bail!("unknown option `{other}`"),
         }
     }
@@ -153,6 +167,42 @@ fn read_manifest(data: &Path) -> Result<(Vec<Row>, String)> {
     }
     ensure!(!rows.is_empty(), "{}: no `train` rows", path.display());
     Ok((rows, format!("{hash:016x}")))
+}
+
+/// What `run.json` records of the run `--init-from` names, after checking that its last
+/// checkpoint is of this stage, this model configuration and (Stage I) this tokenizer.
+fn parent_run(parent: &Path, kind: ModelKind, model_json: &Value, vocab: Vocab) -> Result<Value> {
+    let checkpoint = parent.join("checkpoint");
+    let meta = read_meta(&checkpoint, kind).with_context(|| format!("--init-from {}: no checkpoint of this stage to start from", parent.display()))?;
+    let config_path = checkpoint.join("config.json");
+    let config: Value = serde_json::from_str(&std::fs::read_to_string(&config_path).with_context(|| format!("reading {}", config_path.display()))?)
+        .with_context(|| format!("parsing {}", config_path.display()))?;
+    ensure!(
+        without_nulls(&config) == without_nulls(model_json),
+        "--init-from {}: its model ({config_path:?}) is not the one this command builds ({config} there, {model_json} here); pass the same --preset and --topology",
+        parent.display()
+    );
+    if kind == ModelKind::Anchors {
+        let mode = meta.tokenizer.as_ref().and_then(ql_models::checkpoint::TokenizerMode::vocab);
+        ensure!(mode == Some(vocab), "--init-from {}: it was trained with another tokenizer; pass the same --layout and --shared-vocab", parent.display());
+    }
+    let parent_json: Value = std::fs::read_to_string(parent.join("run.json")).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or(Value::Null);
+    Ok(json!({
+        "run": parent.display().to_string(),
+        "step": meta.step,
+        "data": parent_json["data"],
+        "manifest_fnv1a64": parent_json["manifest_fnv1a64"],
+    }))
+}
+
+/// `value` with every `null` member of its objects left out, so that a field added as an
+/// `Option` since a run was written (and `None` now) compares equal to its absence.
+fn without_nulls(value: &Value) -> Value {
+    match value {
+        Value::Object(map) => Value::Object(map.iter().filter(|(_, v)| !v.is_null()).map(|(k, v)| (k.clone(), without_nulls(v))).collect()),
+        Value::Array(items) => Value::Array(items.iter().map(without_nulls).collect()),
+        other => other.clone(),
+    }
 }
 
 fn write_atomically(path: &Path, contents: &str) -> Result<()> {
@@ -208,6 +258,8 @@ fn main() -> Result<()> {
     let (rows, manifest_hash) = read_manifest(&args.data)?;
     let vocab = args.vocab;
     ensure!(args.stop_below.is_none() || args.kind == ModelKind::Anchors, "--stop-below is for Stage I");
+    ensure!(args.bucket.is_none() || args.kind == ModelKind::Anchors, "--bucket is for Stage I (Stage II takes one mesh per step)");
+    ensure!(args.stop_below.is_none() || args.init_from.is_none(), "--stop-below runs start afresh; leave out --init-from");
     let device = args.backend.device()?;
     let checkpoint = args.out.join("checkpoint");
     let resuming = checkpoint.join("checkpoint.json").exists();
@@ -253,11 +305,19 @@ fn main() -> Result<()> {
         .with_lr(args.lr.unwrap_or(if args.paper { 1e-4 } else { 1e-3 }))
         .with_warmup(args.warmup)
         .with_cycle(steps.saturating_sub(args.warmup).max(1));
-    let train_config =
-        TrainConfig::new(steps).with_batch_size(args.batch).with_seed(args.seed).with_checkpoint_every(args.checkpoint_every).with_lr(lr);
+    let train_config = TrainConfig::new(steps)
+        .with_batch_size(args.batch)
+        .with_seed(args.seed)
+        .with_checkpoint_every(args.checkpoint_every)
+        .with_lr(lr)
+        .with_bucket(args.bucket);
     let model_json: Value = match args.kind {
         ModelKind::Anchors => serde_json::from_str(&anchor_config.to_string())?,
         ModelKind::Links => serde_json::from_str(&link_config.to_string())?,
+    };
+    let init_from = match &args.init_from {
+        Some(parent) => Some(parent_run(parent, args.kind, &model_json, vocab)?),
+        None => None,
     };
     let run = json!({
         "command": std::env::args().collect::<Vec<_>>().join(" "),
@@ -275,12 +335,13 @@ fn main() -> Result<()> {
         "model": model_json,
         "train": serde_json::from_str::<Value>(&train_config.to_string())?,
         "triplet": serde_json::from_str::<Value>(&schedule.to_string())?,
+        "init_from": init_from,
     });
     let run_path = args.out.join("run.json");
     if resuming {
         let before: Value = serde_json::from_str(&std::fs::read_to_string(&run_path).with_context(|| format!("reading {}", run_path.display()))?)?;
-        for key in ["stage", "preset", "layout", "axis_aware", "seed", "manifest_fnv1a64", "examples", "model", "train"] {
-            ensure!(before[key] == run[key], "{} was made with another `{key}` ({} then, {} now); use a new --out to start afresh", run_path.display(), before[key], run[key]);
+        for key in ["stage", "preset", "layout", "axis_aware", "seed", "manifest_fnv1a64", "examples", "model", "train", "init_from"] {
+            ensure!(without_nulls(&before[key]) == without_nulls(&run[key]), "{} was made with another `{key}` ({} then, {} now); use a new --out to start afresh", run_path.display(), before[key], run[key]);
         }
     } else {
         write_atomically(&run_path, &(serde_json::to_string_pretty(&run)? + "\n"))?;
@@ -314,11 +375,11 @@ fn main() -> Result<()> {
             let target = args.stop_below.unwrap_or_default();
             let mut trainer = AnchorTrainer::new(anchor_config, vocab, train_config, &autodiff);
             let per_epoch = anchors.len().div_ceil(args.batch);
+            let lengths: Vec<usize> = anchors.iter().map(|e| e.tokens.len()).collect();
             let mut taken = 0usize;
             'epochs: for epoch in 0..steps.div_ceil(per_epoch) {
-                let order = ql_models::train::epoch_order(anchors.len(), args.seed, epoch);
                 let (mut sum, mut n) = (0.0, 0usize);
-                for chunk in order.chunks(args.batch) {
+                for chunk in ql_models::train::epoch_batches(&lengths, args.batch, args.bucket, args.seed, epoch) {
                     if taken >= steps {
                         break 'epochs;
                     }
@@ -339,11 +400,19 @@ fn main() -> Result<()> {
             }
         }
         ModelKind::Anchors => {
-            let mut trainer = if resuming { AnchorTrainer::resume(&checkpoint, &autodiff)?.0 } else { AnchorTrainer::new(anchor_config, vocab, train_config, &autodiff) };
+            let mut trainer = match &args.init_from {
+                _ if resuming => AnchorTrainer::resume(&checkpoint, &autodiff)?.0,
+                Some(parent) => AnchorTrainer::continue_from(&parent.join("checkpoint"), train_config, &autodiff)?.0,
+                None => AnchorTrainer::new(anchor_config, vocab, train_config, &autodiff),
+            };
             trainer.train(&anchors, vocab, Some(&checkpoint), &mut observe)?;
         }
         ModelKind::Links => {
-            let mut trainer = if resuming { LinkTrainer::resume(&checkpoint, &autodiff)? } else { LinkTrainer::new(link_config, train_config, &autodiff) };
+            let mut trainer = match &args.init_from {
+                _ if resuming => LinkTrainer::resume(&checkpoint, &autodiff)?,
+                Some(parent) => LinkTrainer::continue_from(&parent.join("checkpoint"), train_config, &autodiff)?,
+                None => LinkTrainer::new(link_config, train_config, &autodiff),
+            };
             trainer.train(&links, &schedule, Some(&checkpoint), &mut observe)?;
         }
     }

@@ -966,11 +966,27 @@ mod tests {
         assert!(format!("{e:#}").contains("reserved evaluation list"), "{e:#}");
     }
 
-    fn tempdir() -> PathBuf {
+    /// A fresh folder for one test, removed when the test ends (pass or fail).
+    struct TempDir(PathBuf);
+
+    impl std::ops::Deref for TempDir {
+        type Target = Path;
+        fn deref(&self) -> &Path {
+            &self.0
+        }
+    }
+
+    impl Drop for TempDir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    fn tempdir() -> TempDir {
         let d = std::env::temp_dir().join(format!("xtask-data-test-{}-{:?}", std::process::id(), std::thread::current().id()));
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).unwrap();
-        d
+        TempDir(d)
     }
 
     #[test]

@@ -55,6 +55,11 @@ pub struct TrainConfig {
     /// checkpoint directory.
     #[config(default = 0)]
     pub checkpoint_every: usize,
+    /// Length bucketing (Stage I): batches are cut from windows of this many batches of the
+    /// shuffled epoch, each window sorted by sequence length, and the epoch's batches are then
+    /// shuffled again (see [`epoch_batches`]). Less padding when lengths vary; `None` (the
+    /// default, and what runs written before this field read as) cuts the shuffled epoch as it is.
+    pub bucket: Option<usize>,
 }
 
 impl TrainConfig {
@@ -80,6 +85,35 @@ pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
         order.swap(i, j);
     }
     order
+}
+
+/// The batches of epoch `epoch` over examples of the given sequence `lengths`, as indices.
+///
+/// Without bucketing (`bucket` `None`, 0 or 1) they are [`epoch_order`] cut into runs of
+/// `batch_size`, the last one shorter. With `bucket = Some(w)`, that order is cut into windows
+/// of `w · batch_size` examples, each window is sorted by length (stably, so ties keep their
+/// shuffled order) and cut into batches, and then the order of all the epoch's batches is
+/// shuffled (seeded by `seed` and `epoch`), so that an epoch does not run from short to long.
+/// Either way every example is in exactly one batch and there are `⌈n / batch_size⌉` batches.
+pub fn epoch_batches(lengths: &[usize], batch_size: usize, bucket: Option<usize>, seed: u64, epoch: usize) -> Vec<Vec<usize>> {
+    let batch_size = batch_size.max(1);
+    let order = epoch_order(lengths.len(), seed, epoch);
+    let window = match bucket {
+        Some(w) if w > 1 => w.saturating_mul(batch_size),
+        _ => return order.chunks(batch_size).map(<[usize]>::to_vec).collect(),
+    };
+    let mut batches = Vec::with_capacity(lengths.len().div_ceil(batch_size));
+    for chunk in order.chunks(window) {
+        let mut sorted = chunk.to_vec();
+        sorted.sort_by_key(|&i| lengths[i]);
+        batches.extend(sorted.chunks(batch_size).map(<[usize]>::to_vec));
+    }
+    let mut rng = Rng::seed_from_u64(!seed ^ (epoch as u64).wrapping_mul(0xD1B5_4A32_D192_ED03));
+    for i in (1..batches.len()).rev() {
+        let j = rng.below(i as u64 + 1) as usize;
+        batches.swap(i, j);
+    }
+    batches
 }
 
 fn float_tensor<const D: usize>(values: &[f32], shape: [usize; D], device: &Device) -> Tensor<D> {
@@ -267,14 +301,26 @@ impl AnchorTrainer {
         Ok((trainer, vocab))
     }
 
+    /// Starts a new run from another run's checkpoint: its weights, model configuration,
+    /// tokenizer and optimiser state (AdamW's moments and step count), under a new training
+    /// `config` whose steps and schedule count from 0. The other run is only read.
+    ///
+    /// # Errors
+    /// As [`resume`](Self::resume).
+    pub fn continue_from(dir: &Path, config: TrainConfig, device: &Device) -> Result<(Self, Vocab), ModelError> {
+        let (model, model_config, vocab, _) = load_anchor_model(dir, device)?;
+        let optim = load_optimizer(dir, &config)?;
+        Ok((Self { model: Some(model), optim, model_config, config, step: 0, log: Vec::new(), device: device.clone() }, vocab))
+    }
+
     /// One step on `batch`.
     pub fn step(&mut self, batch: &TokenBatch) -> StepLog {
         self.step_with(batch.batch * batch.len, |model, device| anchor_loss(model, batch, device))
     }
 
     /// Trains until `config.steps`, calling `observe` after every step (for example
-    /// [`Progress::observe`]). Examples are taken in [`epoch_order`], `batch_size` at a time
-    /// (the last batch of an epoch may be smaller). With a `checkpoint` directory, a checkpoint
+    /// [`Progress::observe`]). Examples are taken in the [`epoch_batches`] of the run's
+    /// `batch_size` and `bucket` (the last batch of an epoch may be smaller). With a `checkpoint` directory, a checkpoint
     /// is written every `config.checkpoint_every` steps and at the end.
     ///
     /// # Errors
@@ -284,12 +330,16 @@ impl AnchorTrainer {
     /// If `examples` is empty.
     pub fn train(&mut self, examples: &[AnchorExample], vocab: Vocab, checkpoint: Option<&Path>, observe: &mut dyn FnMut(&StepLog)) -> Result<(), ModelError> {
         assert!(!examples.is_empty(), "training needs examples");
-        let per_epoch = examples.len().div_ceil(self.config.batch_size);
+        let batch_size = self.config.batch_size.max(1);
+        let per_epoch = examples.len().div_ceil(batch_size);
+        let lengths: Vec<usize> = examples.iter().map(|e| e.tokens.len()).collect();
+        let mut batches: (usize, Vec<Vec<usize>>) = (usize::MAX, Vec::new());
         while self.step < self.config.steps {
             let (epoch, slot) = (self.step / per_epoch, self.step % per_epoch);
-            let order = epoch_order(examples.len(), self.config.seed, epoch);
-            let end = ((slot + 1) * self.config.batch_size).min(examples.len());
-            let chosen: Vec<&AnchorExample> = order[slot * self.config.batch_size..end].iter().map(|&i| &examples[i]).collect();
+            if batches.0 != epoch {
+                batches = (epoch, epoch_batches(&lengths, batch_size, self.config.bucket, self.config.seed, epoch));
+            }
+            let chosen: Vec<&AnchorExample> = batches.1[slot].iter().map(|&i| &examples[i]).collect();
             let record = self.step(&TokenBatch::new(&chosen, vocab));
             observe(&record);
             if let Some(dir) = checkpoint.filter(|_| self.checkpoint_due()) {
@@ -351,6 +401,16 @@ impl LinkTrainer {
         let config: TrainConfig = load_config(&dir.join("train.json"))?;
         let optim = load_optimizer(dir, &config)?;
         Ok(Self { model: Some(model), optim, model_config, config, step: meta.step, log: meta.log, device: device.clone() })
+    }
+
+    /// Starts a new run from another run's checkpoint, as [`AnchorTrainer::continue_from`].
+    ///
+    /// # Errors
+    /// As [`resume`](Self::resume).
+    pub fn continue_from(dir: &Path, config: TrainConfig, device: &Device) -> Result<Self, ModelError> {
+        let (model, model_config, _) = load_link_model(dir, device)?;
+        let optim = load_optimizer(dir, &config)?;
+        Ok(Self { model: Some(model), optim, model_config, config, step: 0, log: Vec::new(), device: device.clone() })
     }
 
     /// One step on one mesh at epoch `epoch` of `schedule`.
@@ -444,5 +504,63 @@ impl Progress {
     /// Closes the bar, leaving its last line.
     pub fn finish(&self) {
         self.bar.finish();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Padded tokens of an epoch: each batch costs its size times its longest sequence.
+    fn padded(lengths: &[usize], batches: &[Vec<usize>]) -> usize {
+        batches.iter().map(|b| b.len() * b.iter().map(|&i| lengths[i]).max().unwrap_or(0)).sum()
+    }
+
+    #[test]
+    fn unbucketed_batches_are_the_shuffled_epoch_cut_in_runs() {
+        let lengths: Vec<usize> = (0..23).map(|i| 10 + (i * 37) % 91).collect();
+        for bucket in [None, Some(0), Some(1)] {
+            let batches = epoch_batches(&lengths, 4, bucket, 7, 3);
+            let reference: Vec<Vec<usize>> = epoch_order(23, 7, 3).chunks(4).map(<[usize]>::to_vec).collect();
+            assert_eq!(batches, reference, "bucket {bucket:?}");
+        }
+    }
+
+    #[test]
+    fn bucketed_batches_cover_the_epoch_once_with_less_padding() {
+        // Lengths of two very different sizes, interleaved, as Goldberg classes or artist meshes give.
+        let lengths: Vec<usize> = (0..40).map(|i| if i % 2 == 0 { 100 + i } else { 1900 - i }).collect();
+        for bucket in [2, 5, 10, 64] {
+            for epoch in 0..4 {
+                let batches = epoch_batches(&lengths, 4, Some(bucket), 42, epoch);
+                assert_eq!(batches.len(), 10, "⌈40 / 4⌉ batches");
+                let mut seen: Vec<usize> = batches.concat();
+                seen.sort_unstable();
+                assert_eq!(seen, (0..40).collect::<Vec<_>>(), "every example once");
+                assert_eq!(batches, epoch_batches(&lengths, 4, Some(bucket), 42, epoch), "seeded");
+                let plain = epoch_batches(&lengths, 4, None, 42, epoch);
+                assert!(padded(&lengths, &batches) <= padded(&lengths, &plain), "bucket {bucket}, epoch {epoch}");
+            }
+        }
+        // One window over the whole epoch: every batch holds sequences of one size class.
+        let batches = epoch_batches(&lengths, 4, Some(10), 42, 0);
+        assert!(batches.iter().all(|b| b.iter().all(|&i| i % 2 == b[0] % 2)), "{batches:?}");
+        let plain = epoch_batches(&lengths, 4, None, 42, 0);
+        assert!(padded(&lengths, &batches) < padded(&lengths, &plain) * 2 / 3);
+        // The batch order is shuffled, not short to long, and changes with the epoch.
+        let first_lengths: Vec<usize> = batches.iter().map(|b| lengths[b[0]]).collect();
+        assert!(!first_lengths.is_sorted(), "{first_lengths:?}");
+        assert_ne!(batches, epoch_batches(&lengths, 4, Some(10), 42, 1));
+        // A last window shorter than the others still gives ⌈n / batch⌉ batches.
+        let batches = epoch_batches(&lengths[..23], 4, Some(3), 1, 0);
+        assert_eq!((batches.len(), batches.concat().len()), (6, 23));
+    }
+
+    #[test]
+    fn runs_written_before_bucketing_read_as_unbucketed() {
+        let json = r#"{"steps": 3, "batch_size": 4, "lr": {"lr": 0.001, "warmup": 1, "cycle": 2, "min_ratio": 0.1},
+            "weight_decay": 0.0001, "beta_1": 0.9, "beta_2": 0.95, "grad_clip": 1.0, "seed": 42, "checkpoint_every": 0}"#;
+        let config: TrainConfig = serde_json::from_str(json).expect("an old train.json");
+        assert_eq!((config.steps, config.bucket), (3, None));
     }
 }

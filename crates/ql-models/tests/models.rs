@@ -11,7 +11,7 @@ use ql_mesh::generators::{BoxParams, CylinderParams, TorusParams, box_mesh, cyli
 use ql_models::checkpoint::{FORMAT_VERSION, read_meta, ModelKind};
 use ql_models::data::{AnchorExample, LinkExample, TokenBatch, frame};
 use ql_models::hourglass::HourglassConfig;
-use ql_models::train::embed;
+use ql_models::train::{embed, epoch_order};
 use ql_models::{
     AnchorModelConfig, AnchorTrainer, Backend, DecodePath, HostHourglass, LinkModelConfig, LinkTrainer, LrSchedule, ModelError, PointEncoderConfig, SamplerConfig,
     TrainConfig, TripletSchedule, generate, init_seeded, load_anchor_model, to_vec, triplet,
@@ -230,7 +230,7 @@ fn tiny_link_encoder_separates_the_faces_of_four_meshes() {
     let mut worst = 0.0;
     while trainer.step < trainer.config.steps {
         let epoch = trainer.step / examples.len();
-        let i = ql_models::train::epoch_order(examples.len(), 13, epoch)[trainer.step % examples.len()];
+        let i = epoch_order(examples.len(), 13, epoch)[trainer.step % examples.len()];
         trainer.step(&examples[i], &schedule, epoch);
         if trainer.step % 20 == 0 {
             worst = separated(&trainer);
@@ -244,7 +244,7 @@ fn tiny_link_encoder_separates_the_faces_of_four_meshes() {
 }
 
 #[test]
-fn checkpoints_round_trip_bit_exactly_and_resume_the_same_run() {
+fn checkpoints_round_trip_bit_exactly_and_resume_or_continue_the_same_run() {
     let vocab = Vocab::default();
     let device = device().autodiff();
     let dir = tempfile::tempdir().expect("temp dir");
@@ -281,6 +281,27 @@ fn checkpoints_round_trip_bit_exactly_and_resume_the_same_run() {
         assert!((a.loss - b.loss).abs() < 1e-5, "step {}: resumed loss {} vs {}", a.step, a.loss, b.loss);
     }
     assert_eq!(resumed.log.len(), 4);
+
+    // Continuing into a new run (`--init-from`) carries the weights and the optimiser state over
+    // and counts steps and the schedule from 0. Given the learning rates and the batches the
+    // straight run had at its steps 2 and 3, it takes the same steps. Its epoch 0 must see the
+    // straight run's epoch 1, so the examples are laid out for that.
+    let (e0, e1) = (epoch_order(4, train.seed, 0), epoch_order(4, train.seed, 1));
+    let mut laid_out = examples.clone();
+    for j in 0..4 {
+        laid_out[e0[j]] = examples[e1[j]].clone();
+    }
+    let next = TrainConfig::new(2).with_batch_size(2).with_lr(LrSchedule::new().with_lr(1e-3).with_warmup(0));
+    assert_eq!((next.lr.at(0), next.lr.at(1)), (train.lr.at(2), train.lr.at(3)));
+    let before = std::fs::read(ckpt.join("optimizer.bpk")).unwrap();
+    let (mut continued, continued_vocab) = AnchorTrainer::continue_from(&ckpt, next, &device).expect("continue");
+    assert_eq!((continued.step, continued_vocab), (0, vocab));
+    continued.train(&laid_out, vocab, None, &mut |_| {}).expect("train");
+    assert_eq!(continued.log.len(), 2);
+    for (a, b) in continued.log.iter().zip(&straight.log[2..]) {
+        assert!((a.loss - b.loss).abs() < 1e-5, "continued step {}: loss {} vs the straight run's {} at step {}", a.step, a.loss, b.loss, b.step);
+    }
+    assert_eq!(std::fs::read(ckpt.join("optimizer.bpk")).unwrap(), before, "the parent run is only read");
 
     // Another format version is refused, with how to regenerate it.
     let meta_path = ckpt.join("checkpoint.json");
