@@ -3,6 +3,7 @@
 //!
 //! ```text
 //! train export --anchors RUN_A --links RUN_L --out MODEL [--full]
+//! train score --run RUN --data DIR [--split train|test] [--greedy] [--limit N]
 //! train anchors|links --data DIR --out RUN [--preset tiny|paper] [--backend flex|ndarray|wgpu]
 //!       [--epochs E | --steps N] [--batch B] [--lr X] [--warmup N] [--seed S]
 //!       [--checkpoint-every K] [--topology] [--layout L] [--shared-vocab]
@@ -28,7 +29,8 @@
 //! follows one cosine over the rest of the run down to a tenth.
 //!
 //! The run folder holds `run.json` (the command, the resolved model and training configuration,
-//! the seed, the dataset's manifest hash and the examples used), `skipped.tsv` (training meshes
+//! the seed, the dataset's manifest hash, the examples used and, for Stage I, the tokens of an
+//! epoch with and without the batches' padding), `skipped.tsv` (training meshes
 //! left out, with why: too long for the preset's context, or no negatives for the link loss),
 //! `loss.csv` (every step: loss, learning rate, items, seconds) and `checkpoint/` (weights,
 //! optimiser state, step and log; see `ql_models::checkpoint`). A run folder that already has a
@@ -145,6 +147,11 @@ struct Row {
 
 /// The manifest's training rows and its FNV-1a 64 hash (as `dataset.json` records it).
 fn read_manifest(data: &Path) -> Result<(Vec<Row>, String)> {
+    read_split(data, "train")
+}
+
+/// The rows of one split of `manifest.tsv` and the manifest's FNV-1a 64 hash.
+fn read_split(data: &Path, wanted: &str) -> Result<(Vec<Row>, String)> {
     let path = data.join("manifest.tsv");
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {} (make one with `cargo xtask data …`)", path.display()))?;
     let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3));
@@ -157,7 +164,7 @@ fn read_manifest(data: &Path) -> Result<(Vec<Row>, String)> {
     for (i, line) in lines {
         let f: Vec<&str> = line.split('\t').collect();
         ensure!(f.len() == columns.len(), "{}:{}: {} fields, the header has {}", path.display(), i + 1, f.len(), columns.len());
-        if f[split] != "train" {
+        if f[split] != wanted {
             continue;
         }
         // Goldberg rows carry `T=…` in their parameters.
@@ -165,7 +172,7 @@ fn read_manifest(data: &Path) -> Result<(Vec<Row>, String)> {
         let topology = topology.transpose().with_context(|| format!("{}:{}: a `T=` that is not a number", path.display(), i + 1))?;
         rows.push(Row { id: f[id].to_string(), file: data.join(f[file]), topology });
     }
-    ensure!(!rows.is_empty(), "{}: no `train` rows", path.display());
+    ensure!(!rows.is_empty(), "{}: no `{wanted}` rows", path.display());
     Ok((rows, format!("{hash:016x}")))
 }
 
@@ -254,6 +261,9 @@ fn main() -> Result<()> {
     if raw.first().is_some_and(|a| a == "export") {
         return export(&raw[1..]);
     }
+    if raw.first().is_some_and(|a| a == "score") {
+        return score(&raw[1..]);
+    }
     let args = parse()?;
     let (rows, manifest_hash) = read_manifest(&args.data)?;
     let vocab = args.vocab;
@@ -319,6 +329,13 @@ fn main() -> Result<()> {
         Some(parent) => Some(parent_run(parent, args.kind, &model_json, vocab)?),
         None => None,
     };
+    // What batching costs: the tokens of the first epoch's batches with and without padding.
+    let epoch_tokens = (args.kind == ModelKind::Anchors).then(|| {
+        let lengths: Vec<usize> = anchors.iter().map(|e| e.tokens.len() - 1).collect();
+        let batches = ql_models::train::epoch_batches(&lengths, args.batch, args.bucket, args.seed, 0);
+        let padded: usize = batches.iter().map(|b| b.len() * b.iter().map(|&i| lengths[i]).max().unwrap_or(0)).sum();
+        json!({ "real": lengths.iter().sum::<usize>(), "padded": padded })
+    });
     let run = json!({
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "stage": match args.kind { ModelKind::Anchors => "anchors", ModelKind::Links => "links" },
@@ -336,6 +353,7 @@ fn main() -> Result<()> {
         "train": serde_json::from_str::<Value>(&train_config.to_string())?,
         "triplet": serde_json::from_str::<Value>(&schedule.to_string())?,
         "init_from": init_from,
+        "epoch_tokens": epoch_tokens,
     });
     let run_path = args.out.join("run.json");
     if resuming {
@@ -358,6 +376,9 @@ fn main() -> Result<()> {
         args.backend.name(),
         if resuming { format!(", resuming at step {done}") } else { String::new() }
     );
+    if let (Some(real), Some(padded)) = (run["epoch_tokens"]["real"].as_u64(), run["epoch_tokens"]["padded"].as_u64()) {
+        eprintln!("an epoch: {real} tokens in batches of {padded} with padding ({:.0}% padding{})", 100.0 * (1.0 - real as f64 / padded.max(1) as f64), if args.bucket.is_some() { ", length-bucketed" } else { "" });
+    }
     let loss_path = args.out.join("loss.csv");
     let mut observe = |r: &StepRecord| {
         progress.observe(r);
@@ -418,7 +439,8 @@ fn main() -> Result<()> {
     }
     progress.finish();
     write_atomically(&loss_path, &loss_csv(&log))?;
-    let last = log.iter().rev().take(20).map(|r| r.loss).sum::<f64>() / log.len().clamp(1, 20) as f64;
+    // `None` (null) for a run of no steps; `fold` from 0.0 because an empty `sum` is -0.0.
+    let last = (!log.is_empty()).then(|| log.iter().rev().take(20).map(|r| r.loss).sum::<f64>() / log.len().min(20) as f64);
     let epoch_len = match args.kind {
         ModelKind::Anchors => n_examples.div_ceil(args.batch),
         ModelKind::Links => n_examples,
@@ -431,9 +453,81 @@ fn main() -> Result<()> {
             "axis_aware": vocab.axis_aware,
             "steps": log.len(),
             "epochs": log.len().div_ceil(epoch_len),
-            "seconds": log.iter().map(|r| r.seconds).sum::<f64>(),
+            "seconds": log.iter().fold(0.0, |t, r| t + r.seconds),
             "final_loss_mean20": last,
             "epochs_to_target": epochs_to_target,
+        })
+    );
+    Ok(())
+}
+
+/// `train score`: the teacher-forced loss of a Stage I checkpoint on one split of a dataset,
+/// per mesh, with each mesh's point cloud drawn as training draws it (so on the `train` split
+/// these are the very clouds the run trained on): the mean over its targets, the sum over the
+/// first three (the first vertex) and the largest, and with `--greedy` how many leading tokens
+/// greedy decoding of that cloud shares with the true sequence. A validation loss, and the check of whether a model
+/// that fits its sequences under teacher forcing also regenerates them.
+fn score(rest: &[String]) -> Result<()> {
+    let usage = "usage: train score --run RUN --data DIR [--split train|test] [--greedy] [--limit N]";
+    let (mut run, mut data, mut split, mut greedy, mut limit) = (None, None, "test".to_string(), false, usize::MAX);
+    let mut it = rest.iter();
+    while let Some(flag) = it.next() {
+        let mut value = || it.next().with_context(|| format!("{flag} needs a value"));
+        match flag.as_str() {
+            "--run" => run = Some(PathBuf::from(value()?)),
+            "--data" => data = Some(PathBuf::from(value()?)),
+            "--split" => split = value()?.clone(),
+            "--greedy" => greedy = true,
+            "--limit" => limit = value()?.parse().context("--limit")?,
+            other => bail!("unknown option `{other}`; {usage}"),
+        }
+    }
+    let (run, data) = (run.context(usage)?, data.context(usage)?);
+    let run_json: Value = serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).with_context(|| format!("reading {}", run.join("run.json").display()))?)?;
+    let seed = run_json["seed"].as_u64().context("run.json has no seed")?;
+    let device = Backend::Flex.device()?;
+    let (model, config, vocab, meta) = ql_models::load_anchor_model(&run.join("checkpoint"), &device)?;
+    let (rows, _) = read_split(&data, &split)?;
+    println!("id\ttargets\tmean_nll\tfirst_point_nll\tmax_nll\tmax_at{}", if greedy { "\tgreedy_agrees\tgreedy_tokens\ttrue_tokens" } else { "" });
+    let (mut total, mut targets, mut exact, mut scored) = (0.0f64, 0usize, 0usize, 0usize);
+    for (i, row) in rows.iter().enumerate().take(limit) {
+        let mesh = ql_mesh::read_mesh(&row.file)?;
+        let example_seed = seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let mut e = match AnchorExample::from_mesh(&row.id, &mesh, vocab, config.encoder.n_points, example_seed, config.decoder.max_tokens) {
+            Ok(e) => e,
+            Err(err) => {
+                eprintln!("{}: skipped ({err})", row.id);
+                continue;
+            }
+        };
+        e.topology = row.topology.filter(|_| config.topology);
+        let batch = ql_models::data::TokenBatch::new(&[&e], vocab);
+        let nll = ql_models::to_vec(ql_models::train::token_nll(&model, &batch, &device));
+        let n = batch.n_targets();
+        let sum: f64 = nll.iter().map(|&x| f64::from(x)).sum();
+        let (at, max) = nll.iter().copied().enumerate().fold((0, 0.0f32), |best, (j, x)| if x > best.1 { (j, x) } else { best });
+        // The first three targets: the first vertex's coordinates, from which the rest follows.
+        let first: f32 = nll.iter().take(3).sum();
+        let mut line = format!("{}\t{n}\t{:.5}\t{first:.4}\t{max:.4}\t{at}", row.id, sum / n.max(1) as f64);
+        if greedy {
+            let g = ql_models::generate(&model, &e.points, e.topology, vocab, &ql_models::SamplerConfig::greedy(), &device)?;
+            let agree = g.tokens.iter().zip(&e.tokens).take_while(|(a, b)| a == b).count();
+            exact += usize::from(g.tokens == e.tokens);
+            let _ = write!(line, "\t{agree}\t{}\t{}", g.tokens.len(), e.tokens.len());
+        }
+        println!("{line}");
+        (total, targets, scored) = (total + sum, targets + n, scored + 1);
+    }
+    eprintln!(
+        "{}",
+        json!({
+            "run": run.display().to_string(),
+            "step": meta.step,
+            "data": data.display().to_string(),
+            "split": split,
+            "meshes": scored,
+            "mean_nll": total / targets.max(1) as f64,
+            "greedy_exact": greedy.then_some(exact),
         })
     );
     Ok(())

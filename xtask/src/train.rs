@@ -3,7 +3,9 @@
 //! which are passed on), then plots `RUN/loss.csv` into `RUN/loss.png`.
 //! `cargo xtask train export --anchors RUN_A --links RUN_L --out MODEL [--full]` writes the
 //! model folder `quadlink generate --model` reads (half-precision weights unless `--full`);
-//! `cargo xtask train plot RUN` redraws a run's `loss.png` from its `loss.csv`.
+//! `cargo xtask train plot RUN` redraws a run's `loss.png` from its `loss.csv`;
+//! `cargo xtask train score --run RUN --data DIR [--split train|test] [--greedy]` reports a
+//! Stage I checkpoint's teacher-forced loss per mesh (and how far greedy decoding follows it).
 //!
 //! By default the example is the copy `cargo test --workspace --no-run` builds (dependencies
 //! at opt-level 2, the test build's features), so training costs no second build of burn;
@@ -12,7 +14,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use anyhow::{Context, Result, ensure};
+use anyhow::{Context, Result, bail, ensure};
 
 use crate::bench::{root, target_dir};
 use crate::plot::log_plot;
@@ -27,10 +29,14 @@ pub fn run(args: &[&str]) -> Result<()> {
     }
     let release = args.contains(&"--release");
     let pass: Vec<&str> = args.iter().copied().filter(|a| *a != "--release").collect();
-    let exporting = pass.first() == Some(&"export");
-    let out = pass.windows(2).find(|w| w[0] == "--out").map(|w| PathBuf::from(w[1])).context(
-        "usage: cargo xtask train anchors|links --data DIR --out RUN [--preset tiny|paper] [--backend flex|ndarray|wgpu] [--epochs E | --steps N] [--batch B] [--seed S] [--topology] [--release]",
-    )?;
+    // `export` and `score` write no run folder, so there is no loss curve to plot.
+    let no_run_folder = matches!(pass.first(), Some(&"export" | &"score"));
+    let out = pass.windows(2).find(|w| w[0] == "--out").map(|w| PathBuf::from(w[1]));
+    let out = match out {
+        Some(out) => out,
+        None if no_run_folder => PathBuf::new(),
+        None => bail!("usage: cargo xtask train anchors|links --data DIR --out RUN [--preset tiny|paper] [--backend flex|ndarray|wgpu] [--epochs E | --steps N] [--batch B] [--seed S] [--topology] [--bucket W] [--init-from RUN0] [--release]"),
+    };
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let build: &[&str] = if release { &["build", "--release", "-p", "ql-benches", "--example", "train"] } else { &["test", "--workspace", "--no-run"] };
     let ok = Command::new(&cargo).args(build).current_dir(root()).status()?.success();
@@ -38,7 +44,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let bin = target_dir().join(if release { "release" } else { "debug" }).join("examples/train");
     let status = Command::new(&bin).args(&pass).env("CUBECL_AUTOTUNE_LEVEL", "minimal").status().with_context(|| format!("running {}", bin.display()))?;
     ensure!(status.success(), "training failed ({status})");
-    if exporting {
+    if no_run_folder {
         return Ok(());
     }
     plot_loss(&out.join("loss.csv"), &out.join("loss.png"))?;

@@ -126,14 +126,20 @@ fn int_tensor<const D: usize>(values: &[i64], shape: [usize; D], device: &Device
 
 /// The mean cross-entropy of `batch`'s weighted targets under `model` (teacher forcing).
 pub fn anchor_loss(model: &AnchorModel, batch: &TokenBatch, device: &Device) -> Tensor<1> {
+    token_nll(model, batch, device).sum().div_scalar(batch.n_targets().max(1) as f64)
+}
+
+/// The weighted negative log-likelihood of every target of `batch` under `model`, `[batch,
+/// len]`: 0 where the weight is (padding and the `<pad>`s after `<sep>`). [`anchor_loss`] is
+/// its mean over the targets; `train score` reports it per position.
+pub fn token_nll(model: &AnchorModel, batch: &TokenBatch, device: &Device) -> Tensor<2> {
     let (b, t) = (batch.batch, batch.len);
     let points = float_tensor(&batch.points, [b, batch.n_points, 6], device);
     let topology = model.topology.as_ref().map(|_| float_tensor(&batch.topology, [b, 1], device));
     let logits = model.forward(points, topology, int_tensor(&batch.inputs, [b, t], device));
     let logp = log_softmax(logits, 2);
     let nll = logp.gather(2, int_tensor(&batch.targets, [b, t, 1], device)).reshape([b, t]).neg();
-    let weights = float_tensor(&batch.weights, [b, t], device);
-    (nll * weights).sum().div_scalar(batch.n_targets().max(1) as f64)
+    nll * float_tensor(&batch.weights, [b, t], device)
 }
 
 /// The triplet loss of one link example under `model`.

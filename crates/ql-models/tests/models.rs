@@ -11,7 +11,7 @@ use ql_mesh::generators::{BoxParams, CylinderParams, TorusParams, box_mesh, cyli
 use ql_models::checkpoint::{FORMAT_VERSION, read_meta, ModelKind};
 use ql_models::data::{AnchorExample, LinkExample, TokenBatch, frame};
 use ql_models::hourglass::HourglassConfig;
-use ql_models::train::{embed, epoch_order};
+use ql_models::train::{anchor_loss, embed, epoch_order, token_nll};
 use ql_models::{
     AnchorModelConfig, AnchorTrainer, Backend, DecodePath, HostHourglass, LinkModelConfig, LinkTrainer, LrSchedule, ModelError, PointEncoderConfig, SamplerConfig,
     TrainConfig, TripletSchedule, generate, init_seeded, load_anchor_model, to_vec, triplet,
@@ -272,6 +272,16 @@ fn checkpoints_round_trip_bit_exactly_and_resume_or_continue_the_same_run() {
     assert_eq!(logits(&loaded), logits(&first.model().valid()), "reloaded weights give other logits");
     loaded.clone().save_file(dir.path().join("again.bpk")).expect("save again");
     assert_eq!(std::fs::read(ckpt.join("model.bpk")).unwrap(), std::fs::read(dir.path().join("again.bpk")).unwrap());
+
+    // The per-position loss `train score` reports: zero where the weights are, and its mean
+    // over the targets is the training loss.
+    let batch = TokenBatch::new(&[&examples[0], &examples[1]], vocab);
+    let nll = to_vec(token_nll(&loaded, &batch, &inner));
+    assert_eq!(nll.len(), batch.batch * batch.len);
+    assert!(nll.iter().zip(&batch.weights).all(|(&l, &w)| if w == 0.0 { l == 0.0 } else { l > 0.0 }), "zero exactly on the unweighted positions");
+    let mean = nll.iter().map(|&x| f64::from(x)).sum::<f64>() / batch.n_targets() as f64;
+    let loss = f64::from(anchor_loss(&loaded, &batch, &inner).into_scalar::<f32>());
+    assert!((mean - loss).abs() < 1e-5 * loss, "mean of token_nll {mean} vs anchor_loss {loss}");
 
     // Resuming continues the same run: the same losses as training straight through.
     let (mut resumed, _) = AnchorTrainer::resume(&ckpt, &device).expect("resume");
