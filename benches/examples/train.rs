@@ -468,7 +468,7 @@ fn main() -> Result<()> {
 /// greedy decoding of that cloud shares with the true sequence. A validation loss, and the check of whether a model
 /// that fits its sequences under teacher forcing also regenerates them.
 fn score(rest: &[String]) -> Result<()> {
-    let usage = "usage: train score --run RUN --data DIR [--split train|test] [--greedy] [--limit N]";
+    let usage = "usage: train score --run RUN --data DIR [--split train|test] [--greedy] [--limit N] (RUN: a Stage I run folder, or a model folder's anchors/)";
     let (mut run, mut data, mut split, mut greedy, mut limit) = (None, None, "test".to_string(), false, usize::MAX);
     let mut it = rest.iter();
     while let Some(flag) = it.next() {
@@ -486,7 +486,9 @@ fn score(rest: &[String]) -> Result<()> {
     let run_json: Value = serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).with_context(|| format!("reading {}", run.join("run.json").display()))?)?;
     let seed = run_json["seed"].as_u64().context("run.json has no seed")?;
     let device = Backend::Flex.device()?;
-    let (model, config, vocab, meta) = ql_models::load_anchor_model(&run.join("checkpoint"), &device)?;
+    // A run folder keeps its checkpoint in `checkpoint/`; an exported model's `anchors/` is one.
+    let checkpoint = if run.join("checkpoint").is_dir() { run.join("checkpoint") } else { run.clone() };
+    let (model, config, vocab, meta) = ql_models::load_anchor_model(&checkpoint, &device)?;
     let (rows, _) = read_split(&data, &split)?;
     println!("id\ttargets\tmean_nll\tfirst_point_nll\tmax_nll\tmax_at{}", if greedy { "\tgreedy_agrees\tgreedy_tokens\ttrue_tokens" } else { "" });
     let (mut total, mut targets, mut exact, mut scored) = (0.0f64, 0usize, 0usize, 0usize);
