@@ -326,8 +326,9 @@ impl AnchorTrainer {
 
     /// Trains until `config.steps`, calling `observe` after every step (for example
     /// [`Progress::observe`]). Examples are taken in the [`epoch_batches`] of the run's
-    /// `batch_size` and `bucket` (the last batch of an epoch may be smaller). With a `checkpoint` directory, a checkpoint
-    /// is written every `config.checkpoint_every` steps and at the end.
+    /// `batch_size` and `bucket` (the last batch of an epoch may be smaller). With a
+    /// `checkpoint` directory, a checkpoint is written every `config.checkpoint_every` steps
+    /// and at the end.
     ///
     /// # Errors
     /// [`ModelError::Io`] if a checkpoint cannot be written.
