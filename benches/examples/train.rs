@@ -176,6 +176,12 @@ fn read_split(data: &Path, wanted: &str) -> Result<(Vec<Row>, String)> {
     Ok((rows, format!("{hash:016x}")))
 }
 
+/// The seed of the point cloud of the `i`-th mesh of a split, for a run of seed `seed` (training
+/// and `score` draw the same clouds).
+fn example_seed(seed: u64, i: usize) -> u64 {
+    seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
 /// What `run.json` records of the run `--init-from` names, after checking that its last
 /// checkpoint is of this stage, this model configuration and (Stage I) this tokenizer.
 fn parent_run(parent: &Path, kind: ModelKind, model_json: &Value, vocab: Vocab) -> Result<Value> {
@@ -292,7 +298,7 @@ fn main() -> Result<()> {
     let mut links = Vec::new();
     for (i, row) in rows.iter().enumerate() {
         let mesh = ql_mesh::read_mesh(&row.file)?;
-        let seed = args.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let seed = example_seed(args.seed, i);
         let built = match args.kind {
             ModelKind::Anchors => AnchorExample::from_mesh(&row.id, &mesh, vocab, n_points, seed, anchor_config.decoder.max_tokens).map(|mut e| {
                 e.topology = row.topology.filter(|_| args.topology);
@@ -333,8 +339,7 @@ fn main() -> Result<()> {
     let epoch_tokens = (args.kind == ModelKind::Anchors).then(|| {
         let lengths: Vec<usize> = anchors.iter().map(|e| e.tokens.len() - 1).collect();
         let batches = ql_models::train::epoch_batches(&lengths, args.batch, args.bucket, args.seed, 0);
-        let padded: usize = batches.iter().map(|b| b.len() * b.iter().map(|&i| lengths[i]).max().unwrap_or(0)).sum();
-        json!({ "real": lengths.iter().sum::<usize>(), "padded": padded })
+        json!({ "real": lengths.iter().sum::<usize>(), "padded": ql_models::train::padded_tokens(&lengths, &batches) })
     });
     let run = json!({
         "command": std::env::args().collect::<Vec<_>>().join(" "),
@@ -439,7 +444,7 @@ fn main() -> Result<()> {
     }
     progress.finish();
     write_atomically(&loss_path, &loss_csv(&log))?;
-    // `None` (null) for a run of no steps; `fold` from 0.0 because an empty `sum` is -0.0.
+    // `None` (null) for a run of no steps.
     let last = (!log.is_empty()).then(|| log.iter().rev().take(20).map(|r| r.loss).sum::<f64>() / log.len().min(20) as f64);
     let epoch_len = match args.kind {
         ModelKind::Anchors => n_examples.div_ceil(args.batch),
@@ -453,6 +458,7 @@ fn main() -> Result<()> {
             "axis_aware": vocab.axis_aware,
             "steps": log.len(),
             "epochs": log.len().div_ceil(epoch_len),
+            // From 0.0: an empty `sum` of floats is -0.0.
             "seconds": log.iter().fold(0.0, |t, r| t + r.seconds),
             "final_loss_mean20": last,
             "epochs_to_target": epochs_to_target,
@@ -465,8 +471,8 @@ fn main() -> Result<()> {
 /// per mesh, with each mesh's point cloud drawn as training draws it (so on the `train` split
 /// these are the very clouds the run trained on): the mean over its targets, the sum over the
 /// first three (the first vertex) and the largest, and with `--greedy` how many leading tokens
-/// greedy decoding of that cloud shares with the true sequence. A validation loss, and the check of whether a model
-/// that fits its sequences under teacher forcing also regenerates them.
+/// greedy decoding of that cloud shares with the true sequence. A validation loss, and the
+/// check of whether a model that fits its sequences under teacher forcing also regenerates them.
 fn score(rest: &[String]) -> Result<()> {
     let usage = "usage: train score --run RUN --data DIR [--split train|test] [--greedy] [--limit N] (RUN: a Stage I run folder, or a model folder's anchors/)";
     let (mut run, mut data, mut split, mut greedy, mut limit) = (None, None, "test".to_string(), false, usize::MAX);
@@ -494,8 +500,7 @@ fn score(rest: &[String]) -> Result<()> {
     let (mut total, mut targets, mut exact, mut scored) = (0.0f64, 0usize, 0usize, 0usize);
     for (i, row) in rows.iter().enumerate().take(limit) {
         let mesh = ql_mesh::read_mesh(&row.file)?;
-        let example_seed = seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let mut e = match AnchorExample::from_mesh(&row.id, &mesh, vocab, config.encoder.n_points, example_seed, config.decoder.max_tokens) {
+        let mut e = match AnchorExample::from_mesh(&row.id, &mesh, vocab, config.encoder.n_points, example_seed(seed, i), config.decoder.max_tokens) {
             Ok(e) => e,
             Err(err) => {
                 eprintln!("{}: skipped ({err})", row.id);

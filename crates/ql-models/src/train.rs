@@ -116,6 +116,12 @@ pub fn epoch_batches(lengths: &[usize], batch_size: usize, bucket: Option<usize>
     batches
 }
 
+/// The tokens `batches` cost once each is padded to its longest member: the sum over batches
+/// of size × longest of `lengths`.
+pub fn padded_tokens(lengths: &[usize], batches: &[Vec<usize>]) -> usize {
+    batches.iter().map(|b| b.len() * b.iter().map(|&i| lengths[i]).max().unwrap_or(0)).sum()
+}
+
 fn float_tensor<const D: usize>(values: &[f32], shape: [usize; D], device: &Device) -> Tensor<D> {
     Tensor::from_data(TensorData::new(values.to_vec(), shape), device)
 }
@@ -518,11 +524,6 @@ impl Progress {
 mod tests {
     use super::*;
 
-    /// Padded tokens of an epoch: each batch costs its size times its longest sequence.
-    fn padded(lengths: &[usize], batches: &[Vec<usize>]) -> usize {
-        batches.iter().map(|b| b.len() * b.iter().map(|&i| lengths[i]).max().unwrap_or(0)).sum()
-    }
-
     #[test]
     fn unbucketed_batches_are_the_shuffled_epoch_cut_in_runs() {
         let lengths: Vec<usize> = (0..23).map(|i| 10 + (i * 37) % 91).collect();
@@ -546,14 +547,14 @@ mod tests {
                 assert_eq!(seen, (0..40).collect::<Vec<_>>(), "every example once");
                 assert_eq!(batches, epoch_batches(&lengths, 4, Some(bucket), 42, epoch), "seeded");
                 let plain = epoch_batches(&lengths, 4, None, 42, epoch);
-                assert!(padded(&lengths, &batches) <= padded(&lengths, &plain), "bucket {bucket}, epoch {epoch}");
+                assert!(padded_tokens(&lengths, &batches) <= padded_tokens(&lengths, &plain), "bucket {bucket}, epoch {epoch}");
             }
         }
         // One window over the whole epoch: every batch holds sequences of one size class.
         let batches = epoch_batches(&lengths, 4, Some(10), 42, 0);
         assert!(batches.iter().all(|b| b.iter().all(|&i| i % 2 == b[0] % 2)), "{batches:?}");
         let plain = epoch_batches(&lengths, 4, None, 42, 0);
-        assert!(padded(&lengths, &batches) < padded(&lengths, &plain) * 2 / 3);
+        assert!(padded_tokens(&lengths, &batches) < padded_tokens(&lengths, &plain) * 2 / 3);
         // The batch order is shuffled, not short to long, and changes with the epoch.
         let first_lengths: Vec<usize> = batches.iter().map(|b| lengths[b[0]]).collect();
         assert!(!first_lengths.is_sorted(), "{first_lengths:?}");
