@@ -9,11 +9,13 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::{gelu, softmax};
-use burn::tensor::{Bool, Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor, TensorData};
+
+use crate::fused::sdpa;
 
 /// The value that masked attention scores take before the softmax (finite, so a fully masked
 /// row gives a uniform distribution instead of NaN).
-const MASKED: f32 = -1.0e9;
+pub(crate) const MASKED: f32 = -1.0e9;
 
 /// Rotary position tables for a run of positions: `cos` and `sin` of shape
 /// `[1, 1, positions, head_dim]`, each frequency written twice (the rotate-half layout).
@@ -126,8 +128,8 @@ impl AttentionConfig {
     }
 }
 
-/// Multi-head scaled dot-product attention, written out (matmul, mask, softmax, matmul) so that
-/// every backend and autodiff run the same operations.
+/// Multi-head scaled dot-product attention ([`sdpa`]: one fused operation with its own backward
+/// pass on the CPU backends, burn's operations composed on wgpu).
 #[derive(Module, Debug)]
 pub struct Attention {
     pub(crate) query: Linear,
@@ -154,14 +156,8 @@ impl Attention {
         (self.split(self.key.forward(context.clone())), self.split(self.value.forward(context)))
     }
 
-    fn attend(&self, q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, mask: Option<Tensor<4, Bool>>) -> Tensor<3> {
-        let dh = q.dims()[3];
-        let mut scores = q.matmul(k.swap_dims(2, 3)).mul_scalar(1.0 / (dh as f64).sqrt());
-        if let Some(mask) = mask {
-            scores = scores.mask_fill(mask, MASKED);
-        }
-        let weights = softmax_last(scores);
-        self.output.forward(Self::merge(weights.matmul(v)))
+    fn attend(&self, q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, causal: bool) -> Tensor<3> {
+        self.output.forward(Self::merge(sdpa(q, k, v, causal)))
     }
 
     /// Queries, keys and values of `x` split into heads, queries and keys rotated by `rope`.
@@ -178,14 +174,8 @@ impl Attention {
     /// Self-attention over a whole sequence; `causal` hides later tokens, `rope` (tables for
     /// positions `0..tokens`) rotates queries and keys.
     pub fn forward_self(&self, x: Tensor<3>, rope: Option<&Rope>, causal: bool) -> Tensor<3> {
-        let [b, t, _] = x.dims();
         let (q, k, v) = self.self_qkv(x, rope);
-        let mask = causal.then(|| {
-            Tensor::<2, Bool>::tril_mask([t, t], 0, &q.device())
-                .reshape([1, 1, t, t])
-                .expand([b, self.n_heads, t, t])
-        });
-        self.attend(q, k, v, mask)
+        self.attend(q, k, v, causal)
     }
 
     /// One decoding step of causal self-attention: `x` is `[batch, 1, width]`, `rope` holds the
@@ -193,13 +183,13 @@ impl Attention {
     pub fn step_self(&self, x: Tensor<3>, rope: Option<&Rope>, cache: &mut KvCache) -> Tensor<3> {
         let (q, k, v) = self.self_qkv(x, rope);
         let (k, v) = cache.append(k, v);
-        self.attend(q, k, v, None)
+        self.attend(q, k, v, false)
     }
 
     /// Cross-attention to a context whose keys and values come from [`Attention::context`].
     pub fn forward_cross(&self, x: Tensor<3>, context: &(Tensor<4>, Tensor<4>)) -> Tensor<3> {
         let q = self.split(self.query.forward(x));
-        self.attend(q, context.0.clone(), context.1.clone(), None)
+        self.attend(q, context.0.clone(), context.1.clone(), false)
     }
 }
 

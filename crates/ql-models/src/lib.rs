@@ -10,6 +10,8 @@
 //!   the optional topology conditioning of the Goldberg experiment.
 //! - [`LinkModel`] embeds every vertex and face centroid so that a face's vertices lie near its
 //!   centroid; [`triplet`] has its hard-negative loss.
+//! - [`fused`] has attention and the next-token loss as single autodiff operations with their
+//!   own backward passes (a burn backend extension on flex and ndarray).
 //! - [`AnchorTrainer`] and [`LinkTrainer`] train and checkpoint them; [`generate`] samples,
 //!   by default through [`HostHourglass`], the decoding step as plain loops on the host.
 //! - [`QuadLinkModel`] loads both stages from one folder and predicts anchors and their link
@@ -35,6 +37,7 @@ pub mod checkpoint;
 pub mod data;
 pub mod encoder;
 mod error;
+pub mod fused;
 pub mod host;
 pub mod hourglass;
 pub mod layers;

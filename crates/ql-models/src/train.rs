@@ -15,7 +15,6 @@ use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::optim::grad_clipping::GradientClippingConfig;
 use burn::optim::ModuleOptimizer;
-use burn::tensor::activation::log_softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use ql_mesh::Rng;
@@ -23,6 +22,7 @@ use ql_token::Vocab;
 
 use crate::checkpoint::{self, CheckpointMeta, ModelKind, StepRecord, TokenizerMode, record_error};
 use crate::data::{AnchorExample, LinkExample, TokenBatch};
+use crate::fused::target_nll;
 use crate::{AnchorModel, AnchorModelConfig, LinkModel, LinkModelConfig, LrSchedule, ModelError, TripletSchedule, triplet};
 
 /// Configuration of a training run.
@@ -143,8 +143,7 @@ pub fn token_nll(model: &AnchorModel, batch: &TokenBatch, device: &Device) -> Te
     let points = float_tensor(&batch.points, [b, batch.n_points, 6], device);
     let topology = model.topology.as_ref().map(|_| float_tensor(&batch.topology, [b, 1], device));
     let logits = model.forward(points, topology, int_tensor(&batch.inputs, [b, t], device));
-    let logp = log_softmax(logits, 2);
-    let nll = logp.gather(2, int_tensor(&batch.targets, [b, t, 1], device)).reshape([b, t]).neg();
+    let nll = target_nll(logits, int_tensor(&batch.targets, [b, t, 1], device)).reshape([b, t]);
     nll * float_tensor(&batch.weights, [b, t], device)
 }
 

@@ -429,6 +429,85 @@ fn half_precision_exports_load_and_give_nearly_the_same_logits() {
 }
 
 #[test]
+fn fused_attention_matches_the_composed_reference() {
+    use ql_models::fused::{has_fused_ops, sdpa, sdpa_reference};
+    let device = device().autodiff();
+    assert!(has_fused_ops(&device) && has_fused_ops(&device.clone().inner()));
+    let mut rng = ql_mesh::Rng::seed_from_u64(23);
+    let mut random = |shape: [usize; 4]| {
+        let n = shape.iter().product();
+        let data: Vec<f32> = (0..n).map(|_| (rng.next_f64() * 4.0 - 2.0) as f32).collect();
+        TensorData::new(data, shape)
+    };
+    // Causal self-attention, and cross-attention with more keys than queries.
+    for (tq, tk, causal) in [(6, 6, true), (4, 9, false), (1, 5, false)] {
+        let (q, k, v) = (random([2, 3, tq, 8]), random([2, 3, tk, 8]), random([2, 3, tk, 8]));
+        let w = random([2, 3, tq, 8]);
+        let run = |f: &dyn Fn(Tensor<4>, Tensor<4>, Tensor<4>) -> Tensor<4>| {
+            let input = |d: &TensorData| Tensor::<4>::from_data(d.clone(), &device).require_grad();
+            let (q, k, v) = (input(&q), input(&k), input(&v));
+            let out = f(q.clone(), k.clone(), v.clone());
+            let grads = (out.clone() * Tensor::from_data(w.clone(), &device)).sum().backward();
+            let grad = |t: &Tensor<4>| to_vec(t.grad(&grads).expect("an input requires its gradient"));
+            (to_vec(out.detach()), [grad(&q), grad(&k), grad(&v)])
+        };
+        let (out, grads) = run(&|q, k, v| sdpa(q, k, v, causal));
+        let (out_ref, grads_ref) = run(&|q, k, v| sdpa_reference(q, k, v, causal));
+        assert!(max_abs_diff(&out, &out_ref) < 1e-6, "{tq}x{tk}: values differ by {}", max_abs_diff(&out, &out_ref));
+        for (name, (g, g_ref)) in ["q", "k", "v"].iter().zip(grads.iter().zip(&grads_ref)) {
+            let diff = max_abs_diff(g, g_ref);
+            assert!(diff < 1e-5, "{tq}x{tk}, causal {causal}: d{name} differs by {diff}");
+            assert!(g.iter().any(|x| x.abs() > 1e-3), "d{name}: a gradient this small tests nothing");
+        }
+        // Untracked inputs on an autodiff device and on the plain device give the same value.
+        for d in [device.clone(), device.clone().inner()] {
+            let t = |x: &TensorData| Tensor::<4>::from_data(x.clone(), &d);
+            assert!(max_abs_diff(&to_vec(sdpa(t(&q), t(&k), t(&v), causal)), &out_ref) < 1e-6);
+        }
+        if causal {
+            // Query 0 sees key 0 only: its output is v's first row, whatever the other keys hold.
+            let first = &out[..8];
+            let v0 = v.clone().try_into_vec::<f32>().expect("f32 data")[..8].to_vec();
+            assert!(max_abs_diff(first, &v0) < 1e-6, "the causal mask leaks later keys into query 0");
+        }
+    }
+}
+
+#[test]
+fn fused_loss_matches_log_softmax() {
+    use ql_models::fused::{target_nll, target_nll_reference};
+    let device = device().autodiff();
+    let (b, t, v) = (2, 5, 11);
+    let mut rng = ql_mesh::Rng::seed_from_u64(29);
+    // Spread logits, one row far apart (where a softmax underflows), and a row of ties.
+    let mut logits: Vec<f32> = (0..b * t * v).map(|_| (rng.next_f64() * 10.0 - 5.0) as f32).collect();
+    logits[v..2 * v].iter_mut().enumerate().for_each(|(i, x)| *x = if i == 3 { 60.0 } else { -60.0 });
+    logits[2 * v..3 * v].iter_mut().for_each(|x| *x = 1.5);
+    let targets: Vec<i64> = (0..b * t).map(|i| if i == 1 { 4 } else { rng.below(v as u64) as i64 }).collect();
+    let weights: Vec<f32> = (0..b * t).map(|_| rng.next_f64() as f32).collect();
+    let run = |f: &dyn Fn(Tensor<3>, Tensor<3, Int>) -> Tensor<3>| {
+        let x = Tensor::<3>::from_data(TensorData::new(logits.clone(), [b, t, v]), &device).require_grad();
+        let y = Tensor::<3, Int>::from_data(TensorData::new(targets.clone(), [b, t, 1]), &device);
+        let nll = f(x.clone(), y);
+        let w = Tensor::<3>::from_data(TensorData::new(weights.clone(), [b, t, 1]), &device);
+        let grads = (nll.clone() * w).sum().backward();
+        (to_vec(nll.detach()), to_vec(x.grad(&grads).expect("the logits require their gradient")))
+    };
+    let (nll, g) = run(&|x, y| target_nll(x, y));
+    let (nll_ref, g_ref) = run(&|x, y| target_nll_reference(x, y));
+    assert!(max_abs_diff(&nll, &nll_ref) < 1e-5, "losses differ by {}", max_abs_diff(&nll, &nll_ref));
+    assert!(max_abs_diff(&g, &g_ref) < 1e-6, "gradients differ by {}", max_abs_diff(&g, &g_ref));
+    // The far-apart row: target 4 against a winner 120 nats ahead, a loss no softmax keeps.
+    assert!((nll[1] - 120.0).abs() < 1e-3, "the underflowing row's loss is {}", nll[1]);
+    assert!((nll[2] - (v as f32).ln()).abs() < 1e-5, "a row of ties costs ln(vocab), not {}", nll[2]);
+    // Without autodiff, the same value.
+    let plain = device.clone().inner();
+    let x = Tensor::<3>::from_data(TensorData::new(logits.clone(), [b, t, v]), &plain);
+    let y = Tensor::<3, Int>::from_data(TensorData::new(targets.clone(), [b, t, 1]), &plain);
+    assert!(max_abs_diff(&to_vec(target_nll(x, y)), &nll_ref) < 1e-5);
+}
+
+#[test]
 fn softmax_last_matches_burns_softmax_in_value_and_gradient() {
     use burn::tensor::activation::softmax;
     use ql_models::layers::softmax_last;
