@@ -66,15 +66,25 @@ pub fn to_vec<const D: usize>(tensor: burn::tensor::Tensor<D>) -> Vec<f32> {
     tensor.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32 above")
 }
 
-static INIT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+static GENERATOR_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Runs `f` holding the process-wide lock on burn's random generator.
+///
+/// Everything in this crate that draws from the generator runs under it: [`init_seeded`], and
+/// loading weights into a freshly built module, which draws each parameter's initial values
+/// before replacing them (burn's `CastToModule` policy reads the parameter to learn its dtype).
+pub(crate) fn with_generator<T>(f: impl FnOnce() -> T) -> T {
+    let _guard = GENERATOR_LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    f()
+}
 
 /// Builds a module with `init` right after seeding `device` with `seed`, and draws every
 /// parameter before returning, under a process-wide lock.
 ///
 /// burn's generator is global to a backend and its parameters are initialised lazily, so a
 /// plain `device.seed(s); config.init(&device)` gives other weights whenever another thread
-/// draws random numbers in between (parallel tests do). Every initialisation in this crate
-/// goes through here.
+/// draws random numbers in between (parallel tests do: one loading a checkpoint draws too).
+/// Every initialisation in this crate goes through here, and every load through the same lock.
 pub fn init_seeded<M: burn::module::Module>(device: &burn::tensor::Device, seed: u64, init: impl FnOnce() -> M) -> M {
     struct Draw;
     impl burn::module::ModuleVisitor for Draw {
@@ -82,9 +92,10 @@ pub fn init_seeded<M: burn::module::Module>(device: &burn::tensor::Device, seed:
             let _ = param.val();
         }
     }
-    let _guard = INIT_LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-    device.seed(seed);
-    let module = init();
-    module.visit(&mut Draw);
-    module
+    with_generator(|| {
+        device.seed(seed);
+        let module = init();
+        module.visit(&mut Draw);
+        module
+    })
 }

@@ -233,11 +233,15 @@ impl<M: Module, C> Trainer<M, C> {
     }
 }
 
-/// Loads weights saved at any float precision into `module`, cast to the module's (so an
-/// exported half-precision model loads like a training checkpoint).
-fn load_weights<M: Module>(module: M, weights: &Path) -> Result<M, ModelError> {
+/// Loads weights saved at any float precision into the module `init` builds, cast to the
+/// module's (so an exported half-precision model loads like a training checkpoint).
+///
+/// Applying the record draws each fresh parameter from burn's generator, so building and
+/// applying run under [`with_generator`](crate::with_generator): unlocked, a load in one
+/// thread changes the weights a seeded initialisation in another gets.
+fn load_weights<M: Module>(init: impl FnOnce() -> M, weights: &Path) -> Result<M, ModelError> {
     let record = burn::store::ModuleRecord::load(weights).map_err(|e| record_error(weights, e))?.cast_to_module_dtype();
-    module.try_load_record(record).map_err(|e| record_error(weights, e))
+    crate::with_generator(|| init().try_load_record(record)).map_err(|e| record_error(weights, e))
 }
 
 /// Casts every float parameter of a module to one dtype.
@@ -390,7 +394,7 @@ pub fn load_anchor_model(dir: &Path, device: &Device) -> Result<(AnchorModel, An
             message: format!("the decoder has {} tokens but the tokenizer `{}` has {}", config.decoder.vocab_size, vocab.layout, vocab.size()),
         });
     }
-    let model = load_weights(config.init(device), &dir.join("model.bpk"))?;
+    let model = load_weights(|| config.init(device), &dir.join("model.bpk"))?;
     Ok((model, config, vocab, meta))
 }
 
@@ -469,7 +473,7 @@ impl LinkTrainer {
 pub fn load_link_model(dir: &Path, device: &Device) -> Result<(LinkModel, LinkModelConfig, CheckpointMeta), ModelError> {
     let meta = checkpoint::read_meta(dir, ModelKind::Links)?;
     let config: LinkModelConfig = load_config(&dir.join("config.json"))?;
-    let model = load_weights(config.init(device), &dir.join("model.bpk"))?;
+    let model = load_weights(|| config.init(device), &dir.join("model.bpk"))?;
     Ok((model, config, meta))
 }
 

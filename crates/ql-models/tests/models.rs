@@ -325,6 +325,40 @@ fn checkpoints_round_trip_bit_exactly_and_resume_or_continue_the_same_run() {
     assert!(matches!(err, ModelError::FormatVersion { .. }), "{err}");
 }
 
+/// Loading a checkpoint draws from burn's global generator (each fresh parameter, before the
+/// record replaces it). A load in another thread must not change the weights a seeded
+/// initialisation gets: CI once saw a resumed run's step 0 differ from a straight run's because
+/// another test loaded a model while this one initialised.
+#[test]
+fn seeded_initialisation_is_unchanged_by_loads_in_other_threads() {
+    let vocab = Vocab::default();
+    let device = device();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let run = dir.path().join("run");
+    AnchorTrainer::new(small_config(vocab), vocab, TrainConfig::new(1), &device.clone().autodiff()).save(&run, vocab).expect("save");
+    let (points, ids) = (random_points(64, 6), random_tokens(12, vocab, 6));
+    let logits = |m: &ql_models::AnchorModel| to_vec(m.forward(points_tensor(&points, &device), None, tokens_tensor(&ids, &device)));
+    let reference = logits(&init_seeded(&device, 5, || small_config(vocab).init(&device)));
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let (diffs, loads) = std::thread::scope(|scope| {
+        let loader = scope.spawn(|| {
+            let mut loads = 0;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                load_anchor_model(&run, &device).expect("load");
+                loads += 1;
+            }
+            loads
+        });
+        // Compared after the loader stops, so a failure cannot leave it running.
+        let diffs: Vec<f32> =
+            (0..20).map(|_| max_abs_diff(&logits(&init_seeded(&device, 5, || small_config(vocab).init(&device))), &reference)).collect();
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        (diffs, loader.join().expect("loader"))
+    });
+    assert!(loads > 0, "the loader ran");
+    assert!(diffs.iter().all(|&d| d == 0.0), "the same seed gave other weights while {loads} loads ran: max logit differences {diffs:?}");
+}
+
 #[test]
 fn sampling_obeys_the_grammar_and_the_seed() {
     let vocab = Vocab::default();
