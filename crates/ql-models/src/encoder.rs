@@ -15,10 +15,11 @@
 
 use burn::config::Config;
 use burn::module::{Module, Param};
-use burn::nn::{Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::nn::{Initializer, LayerNorm, Linear, LinearConfig};
 use burn::tensor::{Device, Int, Tensor};
 
-use crate::layers::{Attention, AttentionConfig, Block, BlockConfig, FeedForward, fourier_features, fourier_width};
+use crate::fused::layer_norm;
+use crate::layers::{Attention, AttentionConfig, Block, BlockConfig, FeedForward, fourier_features, fourier_width, norm};
 
 /// Where the encoder's queries come from.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
@@ -71,13 +72,13 @@ impl PointEncoderConfig {
             input: LinearConfig::new(fourier_width(self.n_freqs) + 3, self.width).init(device),
             latents: (self.queries == QueryMode::Learned)
                 .then(|| Initializer::Normal { mean: 0.0, std: 0.02 }.init([self.n_latents, self.width], device)),
-            norm_query: LayerNormConfig::new(self.width).init(device),
-            norm_points: LayerNormConfig::new(self.width).init(device),
+            norm_query: norm(self.width, device),
+            norm_points: norm(self.width, device),
             cross_attention: AttentionConfig::new(self.width, self.width, self.n_heads).init(device),
-            norm_ff: LayerNormConfig::new(self.width).init(device),
+            norm_ff: norm(self.width, device),
             feed_forward: FeedForward::new(self.width, self.d_ff, device),
             blocks: (0..self.n_layers).map(|_| block.init(device)).collect(),
-            norm_out: LayerNormConfig::new(self.width).init(device),
+            norm_out: norm(self.width, device),
             n_freqs: self.n_freqs,
         }
     }
@@ -126,12 +127,12 @@ impl PointEncoder {
                 embedded.clone().gather(1, index)
             }
         };
-        let context = self.cross_attention.context(self.norm_points.forward(embedded));
-        let mut x = queries.clone() + self.cross_attention.forward_cross(self.norm_query.forward(queries), &context);
-        x = x.clone() + self.feed_forward.forward(self.norm_ff.forward(x));
+        let context = self.cross_attention.context(layer_norm(&self.norm_points, embedded));
+        let mut x = queries.clone() + self.cross_attention.forward_cross(layer_norm(&self.norm_query, queries), &context);
+        x = x.clone() + self.feed_forward.forward(layer_norm(&self.norm_ff, x));
         for block in &self.blocks {
             x = block.forward(x, None, None, false);
         }
-        self.norm_out.forward(x)
+        layer_norm(&self.norm_out, x)
     }
 }

@@ -49,9 +49,11 @@ use burn::backend::tensor::{FloatTensor, IntTensor};
 use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, TensorMetadata, backend_extension};
 use burn::tensor::activation::log_softmax;
 use burn::tensor::ops::IndexingUpdateOp;
-use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
+use burn::nn::LayerNorm;
+use burn::tensor::{Bool, DType, Device, Int, Shape, Tensor, TensorData, try_read_sync};
+use rayon::prelude::*;
 
-use crate::layers::{MASKED, softmax_last};
+use crate::layers::{LAYER_NORM_EPS, MASKED, softmax_last};
 
 /// The fused operations, on every backend that [`sdpa`] and [`target_nll`] send them to.
 #[backend_extension(Flex: cfg(feature = "flex"), NdArray: cfg(feature = "ndarray"), Autodiff)]
@@ -66,6 +68,33 @@ pub trait FusedOps: Backend {
     /// `targets` `[batch, tokens, 1]`, the result `[batch, tokens, 1]`.
     fn target_nll(logits: FloatTensor<Self>, targets: IntTensor<Self>) -> FloatTensor<Self> {
         nll_forward::<Self>(logits, targets).0
+    }
+
+    /// Layer normalisation over the last axis with scale `gamma` and shift `beta` (both
+    /// `[width]`) and ε = [`LAYER_NORM_EPS`]: an `f32` host kernel, parallel over rows.
+    fn norm_rows(x: FloatTensor<Self>, gamma: FloatTensor<Self>, beta: FloatTensor<Self>) -> FloatTensor<Self> {
+        let (shape, device) = (x.shape(), x.device());
+        let (y, ..) = norm_forward(&host::<Self>(x), &host::<Self>(gamma), &host::<Self>(beta));
+        device_tensor::<Self>(y, shape, &device)
+    }
+
+    /// Rotary positions: each pair `(i, i + head_dim/2)` of a row of `x` (`[.., positions,
+    /// head_dim]`) turned by its angle, whose cosine and sine `cos` and `sin` (`[positions,
+    /// head_dim]`, each frequency written twice) hold: an `f32` host kernel, parallel over rows.
+    fn rotate(x: FloatTensor<Self>, cos: FloatTensor<Self>, sin: FloatTensor<Self>) -> FloatTensor<Self> {
+        let (shape, device) = (x.shape(), x.device());
+        let mut values = host::<Self>(x);
+        let d = shape[shape.num_dims() - 1];
+        rotate_rows(&mut values, &host::<Self>(cos), &host::<Self>(sin), d, false);
+        device_tensor::<Self>(values, shape, &device)
+    }
+
+    /// GELU (the exact, `erf` form), element by element: an `f32` host kernel, parallel.
+    fn gelu_exact(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        let (shape, device) = (x.shape(), x.device());
+        let mut values = host::<Self>(x);
+        map_in_place(&mut values, gelu_value);
+        device_tensor::<Self>(values, shape, &device)
     }
 }
 
@@ -108,6 +137,133 @@ fn nll_forward<B: Backend>(logits: FloatTensor<B>, targets: IntTensor<B>) -> (Fl
     let p = B::softmax(logits.clone(), last);
     let log_sum_exp = B::float_sub(B::float_max_dim(logits.clone(), last), B::float_log(B::float_max_dim(p.clone(), last)));
     (B::float_sub(log_sum_exp, B::float_gather(last, logits, targets)), p)
+}
+
+/// Rows per parallel task of the row-wise host kernels, and elements per task of the
+/// element-wise ones. Fixed, so the partial sums, and with them every result, are the same on
+/// any number of threads.
+const ROWS_PER_TASK: usize = 16;
+const ELEMENTS_PER_TASK: usize = 1 << 14;
+
+/// A CPU tensor's values, row-major (moved out without a copy where the tensor is contiguous
+/// and not shared).
+fn host<B: Backend>(tensor: FloatTensor<B>) -> Vec<f32> {
+    let data = try_read_sync(B::float_into_data(tensor)).expect("CPU tensors read synchronously").expect("a CPU tensor reads");
+    data.try_into_vec::<f32>().expect("the host kernels run on f32 tensors (checked by their callers)")
+}
+
+fn device_tensor<B: Backend>(values: Vec<f32>, shape: Shape, device: &B::Device) -> FloatTensor<B> {
+    B::float_from_data(TensorData::new(values, shape), device)
+}
+
+/// Layer normalisation of the rows of `x`, `gamma.len()` wide: `y = x̂ ⊙ γ + β` with `x̂ = (x −
+/// mean) · r` and `r = 1/√(var + ε)`, the biased variance as burn's `LayerNorm` takes it.
+/// Returns `y`, `x̂` and each row's `r`.
+fn norm_forward(x: &[f32], gamma: &[f32], beta: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let d = gamma.len();
+    let (mut y, mut normed, mut inv_std) = (vec![0.0; x.len()], vec![0.0; x.len()], vec![0.0; x.len() / d]);
+    let chunk = ROWS_PER_TASK * d;
+    y.par_chunks_mut(chunk).zip(normed.par_chunks_mut(chunk)).zip(inv_std.par_chunks_mut(ROWS_PER_TASK)).zip(x.par_chunks(chunk)).for_each(
+        |(((y, normed), inv_std), x)| {
+            for (((y, normed), r), x) in y.chunks_mut(d).zip(normed.chunks_mut(d)).zip(inv_std).zip(x.chunks(d)) {
+                let mean;
+                (mean, *r) = norm_row(x, gamma, Some(beta), y);
+                normed.iter_mut().zip(x).for_each(|(n, &v)| *n = (v - mean) * *r);
+            }
+        },
+    );
+    (y, normed, inv_std)
+}
+
+/// One row of layer normalisation, `y = (x − mean) · r ⊙ γ + β` with `r = 1/√(var + ε)`;
+/// returns the mean and `r`. The host decoder normalises with it too.
+pub(crate) fn norm_row(x: &[f32], gamma: &[f32], beta: Option<&[f32]>, y: &mut [f32]) -> (f32, f32) {
+    let d = x.len() as f32;
+    let mean = x.iter().sum::<f32>() / d;
+    let var = x.iter().map(|&v| (v - mean) * (v - mean)).sum::<f32>() / d;
+    let r = 1.0 / (var + LAYER_NORM_EPS as f32).sqrt();
+    match beta {
+        Some(beta) => y.iter_mut().zip(x).zip(gamma).zip(beta).for_each(|(((y, &v), &g), &b)| *y = (v - mean) * r * g + b),
+        None => y.iter_mut().zip(x).zip(gamma).for_each(|((y, &v), &g)| *y = (v - mean) * r * g),
+    }
+    (mean, r)
+}
+
+/// The backward pass of [`norm_forward`] for the output gradient `dy`: with `g = dy ⊙ γ`,
+/// `dx = r · (g − mean(g) − x̂ · mean(g ⊙ x̂))` per row, `dγ = Σ dy ⊙ x̂` and `dβ = Σ dy` over rows.
+fn norm_backward(dy: &[f32], normed: &[f32], inv_std: &[f32], gamma: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let d = gamma.len();
+    let mut dx = vec![0.0; dy.len()];
+    let chunk = ROWS_PER_TASK * d;
+    let partials: Vec<(Vec<f32>, Vec<f32>)> = dx
+        .par_chunks_mut(chunk)
+        .zip(dy.par_chunks(chunk))
+        .zip(normed.par_chunks(chunk))
+        .zip(inv_std.par_chunks(ROWS_PER_TASK))
+        .map(|(((dx, dy), normed), inv_std)| {
+            let (mut d_gamma, mut d_beta) = (vec![0.0f32; d], vec![0.0f32; d]);
+            for (((dx, dy), normed), &r) in dx.chunks_mut(d).zip(dy.chunks(d)).zip(normed.chunks(d)).zip(inv_std) {
+                let (mut sum_g, mut sum_gn) = (0.0f32, 0.0f32);
+                for ((((&dy, &n), &g), dg), db) in dy.iter().zip(normed).zip(gamma).zip(&mut d_gamma).zip(&mut d_beta) {
+                    sum_g += dy * g;
+                    sum_gn += dy * g * n;
+                    *dg += dy * n;
+                    *db += dy;
+                }
+                let (mean_g, mean_gn) = (sum_g / d as f32, sum_gn / d as f32);
+                for (((dx, &dy), &n), &g) in dx.iter_mut().zip(dy).zip(normed).zip(gamma) {
+                    *dx = r * (dy * g - mean_g - n * mean_gn);
+                }
+            }
+            (d_gamma, d_beta)
+        })
+        .collect();
+    // Summed in task order, so the same on any number of threads.
+    let (mut d_gamma, mut d_beta) = (vec![0.0f32; d], vec![0.0f32; d]);
+    for (pg, pb) in partials {
+        d_gamma.iter_mut().zip(pg).for_each(|(a, b)| *a += b);
+        d_beta.iter_mut().zip(pb).for_each(|(a, b)| *a += b);
+    }
+    (dx, d_gamma, d_beta)
+}
+
+/// Turns each pair `(x₁, x₂) = (x[i], x[i + d/2])` of every `d`-wide row by its position's angle
+/// (`cos`/`sin` tables of `positions × d`, rows cycling through the positions): `(x₁ c − x₂ s,
+/// x₂ c + x₁ s)`, the same products and sums, in the same order, as [`Rope::apply`]'s
+/// `x ⊙ cos + rotate_half(x) ⊙ sin`. With `inverse`, turns back by the angle (the transpose, so
+/// the backward pass).
+///
+/// [`Rope::apply`]: crate::layers::Rope::apply
+fn rotate_rows(x: &mut [f32], cos: &[f32], sin: &[f32], d: usize, inverse: bool) {
+    let half = d / 2;
+    let sign = if inverse { -1.0 } else { 1.0 };
+    x.par_chunks_mut(ROWS_PER_TASK * d).enumerate().for_each(|(task, rows)| {
+        for (r, row) in rows.chunks_mut(d).enumerate() {
+            let at = ((task * ROWS_PER_TASK + r) * d) % cos.len();
+            let (c, s) = (&cos[at..at + half], &sin[at..at + half]);
+            let (x1, x2) = row.split_at_mut(half);
+            for (((a, b), &c), &s) in x1.iter_mut().zip(x2).zip(c).zip(s) {
+                let s = sign * s;
+                (*a, *b) = (*a * c + -*b * s, *b * c + *a * s);
+            }
+        }
+    });
+}
+
+/// `GELU(x) = x Φ(x) = ½ x (1 + erf(x/√2))`, burn's exact form; the host decoder uses it too.
+#[inline(always)]
+pub(crate) fn gelu_value(x: f32) -> f32 {
+    0.5 * x * (1.0 + libm::erff(x / std::f32::consts::SQRT_2))
+}
+
+/// `GELU′(x) = Φ(x) + x φ(x)`.
+fn gelu_slope(x: f32) -> f32 {
+    let inv_sqrt_2pi = 0.5 * std::f32::consts::FRAC_2_SQRT_PI * std::f32::consts::FRAC_1_SQRT_2;
+    0.5 * (1.0 + libm::erff(x / std::f32::consts::SQRT_2)) + x * inv_sqrt_2pi * (-0.5 * x * x).exp()
+}
+
+fn map_in_place(values: &mut [f32], f: impl Fn(f32) -> f32 + Sync) {
+    values.par_chunks_mut(ELEMENTS_PER_TASK).for_each(|chunk| chunk.iter_mut().for_each(|v| *v = f(*v)));
 }
 
 /// The backward pass of [`FusedOps::sdpa`] under autodiff.
@@ -164,6 +320,80 @@ impl<B: Backend> Backward<B, 1> for TargetNll {
     }
 }
 
+/// The backward pass of [`FusedOps::norm_rows`] under autodiff.
+#[derive(Debug)]
+struct NormRows;
+
+/// What layer normalisation's backward pass keeps, on the host: `x̂`, each row's `1/√(var + ε)`
+/// and `γ`.
+#[derive(Clone, Debug)]
+struct NormState {
+    normed: Vec<f32>,
+    inv_std: Vec<f32>,
+    gamma: Vec<f32>,
+}
+
+impl<B: Backend> Backward<B, 3> for NormRows {
+    type State = (NormState, Shape, B::Device);
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let [node_x, node_gamma, node_beta] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let (state, shape, device) = ops.state;
+        let (dx, d_gamma, d_beta) = norm_backward(&host::<B>(grad), &state.normed, &state.inv_std, &state.gamma);
+        let width = Shape::from([state.gamma.len()]);
+        if let Some(node) = node_x {
+            grads.register::<B>(node.id, device_tensor::<B>(dx, shape, &device));
+        }
+        if let Some(node) = node_gamma {
+            grads.register::<B>(node.id, device_tensor::<B>(d_gamma, width.clone(), &device));
+        }
+        if let Some(node) = node_beta {
+            grads.register::<B>(node.id, device_tensor::<B>(d_beta, width, &device));
+        }
+    }
+}
+
+/// The backward pass of [`FusedOps::rotate`] under autodiff: the rotation back. It keeps the
+/// tables on the host.
+#[derive(Debug)]
+struct Rotate;
+
+impl<B: Backend> Backward<B, 1> for Rotate {
+    type State = (Vec<f32>, Vec<f32>);
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let [node] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let Some(node) = node else { return };
+        let (shape, device) = (grad.shape(), grad.device());
+        let (cos, sin) = ops.state;
+        let mut d_x = host::<B>(grad);
+        rotate_rows(&mut d_x, &cos, &sin, shape[shape.num_dims() - 1], true);
+        grads.register::<B>(node.id, device_tensor::<B>(d_x, shape, &device));
+    }
+}
+
+/// The backward pass of [`FusedOps::gelu_exact`] under autodiff; it keeps the input on the host.
+#[derive(Debug)]
+struct GeluExact;
+
+impl<B: Backend> Backward<B, 1> for GeluExact {
+    type State = Vec<f32>;
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let [node] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let Some(node) = node else { return };
+        let (shape, device) = (grad.shape(), grad.device());
+        let mut d_x = host::<B>(grad);
+        d_x.par_chunks_mut(ELEMENTS_PER_TASK).zip(ops.state.par_chunks(ELEMENTS_PER_TASK)).for_each(|(g, x)| {
+            g.iter_mut().zip(x).for_each(|(g, &x)| *g *= gelu_slope(x));
+        });
+        grads.register::<B>(node.id, device_tensor::<B>(d_x, shape, &device));
+    }
+}
+
 impl<B: Backend + FusedOps, C: CheckpointStrategy> FusedOps for Autodiff<B, C> {
     fn sdpa(q: FloatTensor<Self>, k: FloatTensor<Self>, v: FloatTensor<Self>, causal: bool) -> FloatTensor<Self> {
         match Sdpa.prepare::<C>([q.node(), k.node(), v.node()]).compute_bound().stateful() {
@@ -185,6 +415,49 @@ impl<B: Backend + FusedOps, C: CheckpointStrategy> FusedOps for Autodiff<B, C> {
                 prep.finish((p, targets), nll)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::target_nll(logits.into_primitive(), targets)),
+        }
+    }
+
+    fn norm_rows(x: FloatTensor<Self>, gamma: FloatTensor<Self>, beta: FloatTensor<Self>) -> FloatTensor<Self> {
+        match NormRows.prepare::<C>([x.node(), gamma.node(), beta.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let (x, gamma, beta) = (x.into_primitive(), gamma.into_primitive(), beta.into_primitive());
+                let (shape, device) = (x.shape(), x.device());
+                let gamma = host::<B>(gamma);
+                let (y, normed, inv_std) = norm_forward(&host::<B>(x), &gamma, &host::<B>(beta));
+                prep.finish((NormState { normed, inv_std, gamma }, shape.clone(), device.clone()), device_tensor::<B>(y, shape, &device))
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::norm_rows(x.into_primitive(), gamma.into_primitive(), beta.into_primitive())),
+        }
+    }
+
+    fn rotate(x: FloatTensor<Self>, cos: FloatTensor<Self>, sin: FloatTensor<Self>) -> FloatTensor<Self> {
+        // The tables are constants: only `x` is a parent.
+        let (cos, sin) = (cos.into_primitive(), sin.into_primitive());
+        match Rotate.prepare::<C>([x.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let x = x.into_primitive();
+                let (shape, device) = (x.shape(), x.device());
+                let (cos, sin) = (host::<B>(cos), host::<B>(sin));
+                let mut values = host::<B>(x);
+                rotate_rows(&mut values, &cos, &sin, shape[shape.num_dims() - 1], false);
+                prep.finish((cos, sin), device_tensor::<B>(values, shape, &device))
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::rotate(x.into_primitive(), cos, sin)),
+        }
+    }
+
+    fn gelu_exact(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        match GeluExact.prepare::<C>([x.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let x = x.into_primitive();
+                let (shape, device) = (x.shape(), x.device());
+                let input = host::<B>(x);
+                let mut y = input.clone();
+                map_in_place(&mut y, gelu_value);
+                prep.finish(input, device_tensor::<B>(y, shape, &device))
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::gelu_exact(x.into_primitive())),
         }
     }
 }
@@ -239,4 +512,65 @@ pub fn target_nll(logits: Tensor<3>, targets: Tensor<3, Int>) -> Tensor<3> {
 /// [`target_nll`] as burn's `log_softmax` and a gather: the reference, and the path on wgpu.
 pub fn target_nll_reference(logits: Tensor<3>, targets: Tensor<3, Int>) -> Tensor<3> {
     log_softmax(logits, 2).gather(2, targets).neg()
+}
+
+/// Whether the host kernels take these tensors: a device with [`FusedOps`], and `f32` values.
+fn host_kernels_take(tensors: &[&Tensor<1>], x: DType, device: &Device) -> bool {
+    has_fused_ops(device) && x == DType::F32 && tensors.iter().all(|t| t.dtype() == DType::F32)
+}
+
+/// Layer normalisation of `x` over its last axis with `norm`'s scale and shift: one operation
+/// with a parallel host kernel and its own backward pass where the backend has [`FusedOps`]
+/// (and the tensors are `f32`), else burn's [`LayerNorm::forward`] ([`layer_norm_reference`]).
+///
+/// Under autodiff burn records `LayerNorm` as its ten steps (mean, subtract, square, mean,
+/// add ε, square root, divide, scale, shift), each with a backward pass over the activations,
+/// one thread each on flex. `norm` must have a shift and ε = [`LAYER_NORM_EPS`], as every norm
+/// [`crate::layers`] builds does; the test `fused_norm_and_gelu_match_burns` holds the two paths
+/// to each other.
+pub fn layer_norm<const D: usize>(norm: &LayerNorm, x: Tensor<D>) -> Tensor<D> {
+    let Some(beta) = &norm.beta else { return norm.forward(x) };
+    let (gamma, beta) = (norm.gamma.val(), beta.val());
+    if !host_kernels_take(&[&gamma, &beta], x.dtype(), &x.device()) {
+        return norm.forward(x);
+    }
+    Tensor::from_dispatch(<Dispatch as FusedOps>::norm_rows(x.into_dispatch(), gamma.into_dispatch(), beta.into_dispatch()))
+}
+
+/// burn's `LayerNorm`: the reference for [`layer_norm`], and its path on wgpu.
+pub fn layer_norm_reference<const D: usize>(norm: &LayerNorm, x: Tensor<D>) -> Tensor<D> {
+    norm.forward(x)
+}
+
+/// Rotary positions (see [`Rope`](crate::layers::Rope)): `x` (`[batch, heads, positions,
+/// head_dim]`) turned by the tables `cos` and `sin` (`[1, 1, positions, head_dim]`). One
+/// operation with a parallel host kernel where the backend has [`FusedOps`] (its backward pass
+/// is the rotation back), else [`rotate_reference`]; both give the same value bit for bit.
+pub fn rotate(x: Tensor<4>, cos: &Tensor<4>, sin: &Tensor<4>) -> Tensor<4> {
+    if !host_kernels_take(&[], x.dtype(), &x.device()) || cos.dtype() != DType::F32 || sin.dtype() != DType::F32 {
+        return rotate_reference(x, cos, sin);
+    }
+    let (cos, sin) = (cos.clone().into_dispatch(), sin.clone().into_dispatch());
+    Tensor::from_dispatch(<Dispatch as FusedOps>::rotate(x.into_dispatch(), cos, sin))
+}
+
+/// [`rotate`] as burn's operations: `x ⊙ cos + rotate_half(x) ⊙ sin`, with `rotate_half(x) =
+/// [−x₂, x₁]` for the halves `x₁`, `x₂` of the last axis. The reference, and the path on wgpu.
+pub fn rotate_reference(x: Tensor<4>, cos: &Tensor<4>, sin: &Tensor<4>) -> Tensor<4> {
+    let [_, _, _, d] = x.dims();
+    let half = d / 2;
+    let x1 = x.clone().narrow(3, 0, half);
+    let x2 = x.clone().narrow(3, half, half);
+    let rotated = Tensor::cat(vec![x2.neg(), x1], 3);
+    x * cos.clone() + rotated * sin.clone()
+}
+
+/// GELU in its exact (`erf`) form: a parallel host kernel with its own backward pass where the
+/// backend has [`FusedOps`], else burn's [`gelu`](burn::tensor::activation::gelu), which on flex
+/// runs forward and backward on one thread.
+pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    if !host_kernels_take(&[], x.dtype(), &x.device()) {
+        return burn::tensor::activation::gelu(x);
+    }
+    Tensor::from_dispatch(<Dispatch as FusedOps>::gelu_exact(x.into_dispatch()))
 }

@@ -56,9 +56,6 @@ use crate::layers::{Attention, Block, Rope};
 use crate::to_vec;
 use burn::nn::{LayerNorm, Linear};
 
-/// burn's `LayerNormConfig` default, which every layer norm of the hourglass uses.
-const LAYER_NORM_EPS: f32 = 1e-5;
-
 /// How many lanes a step is split into, and so the most threads one sequence uses.
 pub const LANES: usize = 2;
 
@@ -171,13 +168,7 @@ impl HostNorm {
 
     #[inline(always)]
     fn forward(&self, x: &[f32], y: &mut [f32]) {
-        let n = x.len() as f32;
-        let mean = x.iter().sum::<f32>() / n;
-        let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
-        let inv = 1.0 / (var + LAYER_NORM_EPS).sqrt();
-        for (i, (yi, xi)) in y.iter_mut().zip(x).enumerate() {
-            *yi = (xi - mean) * inv * self.gamma[i] + self.beta.as_ref().map_or(0.0, |b| b[i]);
-        }
+        crate::fused::norm_row(x, &self.gamma, self.beta.as_deref(), y);
     }
 }
 
@@ -736,7 +727,7 @@ impl Weights {
                 let h = &mut hidden[..f.len()];
                 b.up.columns(&rep.normed, f.clone(), h);
                 for v in h.iter_mut() {
-                    *v = gelu(*v);
+                    *v = crate::fused::gelu_value(*v);
                 }
                 out.resize(d, 0.0);
                 b.down.rows(h, f, first, out);
@@ -987,8 +978,4 @@ fn add(x: &mut [f32], y: &[f32]) {
     }
 }
 
-/// burn's exact GELU: `x/2 · (1 + erf(x/√2))`.
-#[inline(always)]
-fn gelu(x: f32) -> f32 {
-    0.5 * x * (1.0 + libm::erff(x / std::f32::consts::SQRT_2))
-}
+

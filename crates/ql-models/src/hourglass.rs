@@ -29,10 +29,11 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, Linear, LinearConfig};
 use burn::tensor::{Device, Int, Tensor};
 
-use crate::layers::{Block, BlockConfig, KvCache, Rope};
+use crate::fused::layer_norm;
+use crate::layers::{Block, BlockConfig, KvCache, Rope, norm};
 
 /// The shortening factor: one short token per coordinate triple.
 pub const SHORTEN: usize = 3;
@@ -83,7 +84,7 @@ impl HourglassConfig {
             short: blocks(self.depths[1]),
             upsample: LinearConfig::new(self.width, SHORTEN * self.width).init(device),
             post: blocks(self.depths[2]),
-            norm: LayerNormConfig::new(self.width).init(device),
+            norm: norm(self.width, device),
             head: LinearConfig::new(self.width, self.vocab_size).init(device),
             n_heads: self.n_heads,
             rope_theta: self.rope_theta,
@@ -170,7 +171,7 @@ impl Hourglass {
         for (block, ctx) in self.post.iter().zip(&context.post) {
             x = block.forward(x, ctx.as_ref(), Some(&rope), true);
         }
-        self.head.forward(self.norm.forward(x)).narrow(1, 0, t)
+        self.head.forward(layer_norm(&self.norm, x)).narrow(1, 0, t)
     }
 
     /// A fresh decoding state for a batch of `batch` sequences.
@@ -230,7 +231,7 @@ impl Hourglass {
             x = block.step(x, ctx.as_ref(), Some(&rope), cache);
         }
         state.position += 1;
-        self.head.forward(self.norm.forward(x)).reshape([b, self.vocab_size()])
+        self.head.forward(layer_norm(&self.norm, x)).reshape([b, self.vocab_size()])
     }
 }
 

@@ -8,14 +8,23 @@
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::{gelu, softmax};
+use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use crate::fused::sdpa;
+use crate::fused::{gelu, layer_norm, rotate, sdpa};
 
 /// The value that masked attention scores take before the softmax (finite, so a fully masked
 /// row gives a uniform distribution instead of NaN).
 pub(crate) const MASKED: f32 = -1.0e9;
+
+/// The ε of every layer normalisation here (burn's default), shared by [`norm`], the fused
+/// kernel ([`layer_norm`]) and the host decoder.
+pub const LAYER_NORM_EPS: f64 = 1e-5;
+
+/// A layer normalisation of width `d` with ε = [`LAYER_NORM_EPS`]; apply it with [`layer_norm`].
+pub fn norm(d: usize, device: &Device) -> LayerNorm {
+    LayerNormConfig::new(d).with_epsilon(LAYER_NORM_EPS).init(device)
+}
 
 /// Rotary position tables for a run of positions: `cos` and `sin` of shape
 /// `[1, 1, positions, head_dim]`, each frequency written twice (the rotate-half layout).
@@ -66,12 +75,7 @@ impl Rope {
 
     /// Rotates `x` (`[batch, heads, tokens, head_dim]`, tokens = the table's positions).
     pub fn apply(&self, x: Tensor<4>) -> Tensor<4> {
-        let [_, _, _, d] = x.dims();
-        let half = d / 2;
-        let x1 = x.clone().narrow(3, 0, half);
-        let x2 = x.clone().narrow(3, half, half);
-        let rotated = Tensor::cat(vec![x2.neg(), x1], 3);
-        x * self.cos.clone() + rotated * self.sin.clone()
+        rotate(x, &self.cos, &self.sin)
     }
 }
 
@@ -253,7 +257,7 @@ pub struct BlockConfig {
 impl BlockConfig {
     /// Builds the block.
     pub fn init(&self, device: &Device) -> Block {
-        let norm = || LayerNormConfig::new(self.d_model).init(device);
+        let norm = || norm(self.d_model, device);
         Block {
             norm_self: norm(),
             self_attention: AttentionConfig::new(self.d_model, self.d_model, self.n_heads).init(device),
@@ -285,20 +289,20 @@ impl Block {
 
     fn cross_and_ff(&self, mut x: Tensor<3>, context: Option<&(Tensor<4>, Tensor<4>)>) -> Tensor<3> {
         if let (Some(norm), Some(attn), Some(ctx)) = (&self.norm_cross, &self.cross_attention, context) {
-            x = x.clone() + attn.forward_cross(norm.forward(x), ctx);
+            x = x.clone() + attn.forward_cross(layer_norm(norm, x), ctx);
         }
-        x.clone() + self.feed_forward.forward(self.norm_ff.forward(x))
+        x.clone() + self.feed_forward.forward(layer_norm(&self.norm_ff, x))
     }
 
     /// The block over a whole sequence.
     pub fn forward(&self, x: Tensor<3>, context: Option<&(Tensor<4>, Tensor<4>)>, rope: Option<&Rope>, causal: bool) -> Tensor<3> {
-        let x = x.clone() + self.self_attention.forward_self(self.norm_self.forward(x), rope, causal);
+        let x = x.clone() + self.self_attention.forward_self(layer_norm(&self.norm_self, x), rope, causal);
         self.cross_and_ff(x, context)
     }
 
     /// The block for one new token of a causal sequence.
     pub fn step(&self, x: Tensor<3>, context: Option<&(Tensor<4>, Tensor<4>)>, rope: Option<&Rope>, cache: &mut KvCache) -> Tensor<3> {
-        let x = x.clone() + self.self_attention.step_self(self.norm_self.forward(x), rope, cache);
+        let x = x.clone() + self.self_attention.step_self(layer_norm(&self.norm_self, x), rope, cache);
         self.cross_and_ff(x, context)
     }
 }

@@ -14,11 +14,12 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, Linear, LinearConfig};
 use burn::tensor::{Device, Int, Tensor};
 
 use crate::encoder::{PointEncoder, PointEncoderConfig};
-use crate::layers::{Block, BlockConfig, fourier_features, fourier_width};
+use crate::fused::layer_norm;
+use crate::layers::{Block, BlockConfig, fourier_features, fourier_width, norm};
 
 /// Kind ids of [`LinkModel::forward`]'s `kinds` input.
 pub const VERTEX: i64 = 0;
@@ -64,7 +65,7 @@ impl LinkModelConfig {
             input: LinearConfig::new(fourier_width(self.n_freqs), self.width).init(device),
             kind: EmbeddingConfig::new(2, self.width).init(device),
             blocks: (0..self.n_layers).map(|_| block.init(device)).collect(),
-            norm: LayerNormConfig::new(self.width).init(device),
+            norm: norm(self.width, device),
             output: LinearConfig::new(self.width, self.d_embed).init(device),
             n_freqs: self.n_freqs,
         }
@@ -100,7 +101,7 @@ impl LinkModel {
             let context = block.context(&latents);
             x = block.forward(x, context.as_ref(), None, false);
         }
-        let e = self.output.forward(self.norm.forward(x));
+        let e = self.output.forward(layer_norm(&self.norm, x));
         let norm = e.clone().powf_scalar(2.0).sum_dim(2).sqrt().clamp_min(1e-12);
         e / norm
     }

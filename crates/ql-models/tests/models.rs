@@ -542,6 +542,93 @@ fn fused_loss_matches_log_softmax() {
 }
 
 #[test]
+fn fused_norm_and_gelu_match_burn_and_do_not_depend_on_the_thread_count() {
+    use burn::module::Param;
+    use ql_models::fused::{gelu, layer_norm, layer_norm_reference};
+    let device = device().autodiff();
+    // 200 rows of 40,000 values: several tasks of the row-wise and of the element-wise kernels.
+    let (b, t, d) = (2, 100, 200);
+    let n = b * t * d;
+    let mut rng = ql_mesh::Rng::seed_from_u64(31);
+    let mut random = |n: usize, scale: f64, offset: f64| -> Vec<f32> { (0..n).map(|_| ((rng.next_f64() * 2.0 - 1.0) * scale + offset) as f32).collect() };
+    let (x, weights) = (random(n, 3.0, 0.5), random(n, 1.0, 0.0));
+    let (gamma, beta) = (random(d, 0.5, 1.0), random(d, 0.5, 0.0));
+    let mut norm = ql_models::layers::norm(d, &device);
+    norm.gamma = Param::from_tensor(Tensor::from_data(TensorData::new(gamma, [d]), &device));
+    norm.beta = Some(Param::from_tensor(Tensor::from_data(TensorData::new(beta, [d]), &device)));
+    // The value, the input's gradient and the norm's parameter gradients of Σ w ⊙ f(x).
+    let run = |f: &dyn Fn(Tensor<3>) -> Tensor<3>| {
+        let input = Tensor::<3>::from_data(TensorData::new(x.clone(), [b, t, d]), &device).require_grad();
+        let out = f(input.clone());
+        let grads = (out.clone() * Tensor::from_data(TensorData::new(weights.clone(), [b, t, d]), &device)).sum().backward();
+        let param = |p: &Param<Tensor<1>>| p.val().grad(&grads).map(to_vec).unwrap_or_default();
+        let beta = norm.beta.as_ref().expect("a shift");
+        (to_vec(out.detach()), to_vec(input.grad(&grads).expect("the input requires its gradient")), param(&norm.gamma), param(beta))
+    };
+    let norm_fused = |x| layer_norm(&norm, x);
+    let (y, dx, dg, db) = run(&norm_fused);
+    let (y_ref, dx_ref, dg_ref, db_ref) = run(&|x| layer_norm_reference(&norm, x));
+    for (name, a, r, tol) in [("value", &y, &y_ref, 1e-5), ("dx", &dx, &dx_ref, 1e-5), ("dgamma", &dg, &dg_ref, 1e-4), ("dbeta", &db, &db_ref, 1e-4)] {
+        assert_eq!(a.len(), r.len(), "layer norm {name}: lengths");
+        let diff = max_abs_diff(a, r);
+        assert!(diff < tol, "layer norm {name} differs from burn's by {diff}");
+        assert!(a.iter().any(|v| v.abs() > 1e-2), "layer norm {name}: values this small test nothing");
+    }
+    let (g, dgx, ..) = run(&|x| gelu(x));
+    let (g_ref, dgx_ref, ..) = run(&|x| burn::tensor::activation::gelu(x));
+    assert!(max_abs_diff(&g, &g_ref) < 1e-5, "gelu differs from burn's by {}", max_abs_diff(&g, &g_ref));
+    assert!(max_abs_diff(&dgx, &dgx_ref) < 1e-5, "gelu's gradient differs from burn's by {}", max_abs_diff(&dgx, &dgx_ref));
+
+    // Untracked, on the autodiff and the plain device: the same values.
+    for (norm, dev) in [(norm.clone(), device.clone()), (norm.valid(), device.clone().inner())] {
+        let input = Tensor::<3>::from_data(TensorData::new(x.clone(), [b, t, d]), &dev);
+        assert_eq!(to_vec(layer_norm(&norm, input.clone())), y, "untracked layer norm");
+        assert_eq!(to_vec(gelu(input)), g, "untracked gelu");
+    }
+
+    // One thread or three: bit for bit the same values and gradients.
+    let pool = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+    let (one, three) = (pool(1).install(|| run(&norm_fused)), pool(3).install(|| run(&norm_fused)));
+    assert!(one == three && one == (y.clone(), dx.clone(), dg.clone(), db.clone()), "layer norm depends on the thread count");
+    let gelu_fused = |x| gelu(x);
+    assert!(pool(1).install(|| run(&gelu_fused)).1 == pool(3).install(|| run(&gelu_fused)).1, "gelu's gradient depends on the thread count");
+}
+
+#[test]
+fn fused_rotation_matches_the_composed_reference() {
+    use ql_models::fused::{rotate, rotate_reference};
+    use ql_models::layers::Rope;
+    let device = device().autodiff();
+    // 240 rows: several tasks of the row-wise kernel.
+    let (b, h, t, dh) = (2, 3, 40, 16);
+    let n = b * h * t * dh;
+    let mut rng = ql_mesh::Rng::seed_from_u64(37);
+    let mut random = |n: usize| -> Vec<f32> { (0..n).map(|_| (rng.next_f64() * 4.0 - 2.0) as f32).collect() };
+    let (x, weights) = (random(n), random(n));
+    let (cos, sin) = Rope::tables(1e6, dh, 0..t);
+    let table = |v: Vec<f32>| Tensor::<4>::from_data(TensorData::new(v, [1, 1, t, dh]), &device);
+    let (cos, sin) = (table(cos), table(sin));
+    let run = |f: &dyn Fn(Tensor<4>) -> Tensor<4>| {
+        let input = Tensor::<4>::from_data(TensorData::new(x.clone(), [b, h, t, dh]), &device).require_grad();
+        let out = f(input.clone());
+        let grads = (out.clone() * Tensor::from_data(TensorData::new(weights.clone(), [b, h, t, dh]), &device)).sum().backward();
+        (to_vec(out.detach()), to_vec(input.grad(&grads).expect("the input requires its gradient")))
+    };
+    let fused = |x| rotate(x, &cos, &sin);
+    let (y, dx) = run(&fused);
+    let (y_ref, dx_ref) = run(&|x| rotate_reference(x, &cos, &sin));
+    assert!(y == y_ref, "the rotation differs from the composed one by {}", max_abs_diff(&y, &y_ref));
+    assert!(max_abs_diff(&dx, &dx_ref) < 1e-6, "its gradient differs by {}", max_abs_diff(&dx, &dx_ref));
+    assert!(max_abs_diff(&dx, &weights) > 1e-2, "a gradient equal to the weights tests no rotation");
+    // A strided input, as attention's heads are (a swapped view of `[batch, tokens, heads, d]`).
+    let strided = Tensor::<4>::from_data(TensorData::new(x.clone(), [b, t, h, dh]), &device).swap_dims(1, 2);
+    assert!(to_vec(rotate(strided.clone(), &cos, &sin)) == to_vec(rotate_reference(strided, &cos, &sin)), "a strided input");
+    // One thread or three: bit for bit the same.
+    let pool = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+    assert!(pool(1).install(|| run(&fused)) == pool(3).install(|| run(&fused)), "the rotation depends on the thread count");
+}
+
+#[test]
 fn softmax_last_matches_burns_softmax_in_value_and_gradient() {
     use burn::tensor::activation::softmax;
     use ql_models::layers::softmax_last;
