@@ -35,6 +35,21 @@
 //! `fused_attention_matches_the_composed_reference` and `fused_loss_matches_log_softmax` hold
 //! the two paths to each other in value and gradient.
 //!
+//! **Host kernels.** Three more operations run as `f32` loops on the host, parallel with rayon,
+//! because flex runs their compositions (or, for GELU, burn's own operation) on one thread
+//! while the other core waits:
+//! - [`layer_norm`]: burn records `LayerNorm` as ten steps with their backward passes; here
+//!   one pass keeps `x̂` and each row's `1/√(var + ε)`, and the backward pass is
+//!   `dx = r · (g − mean(g) − x̂ · mean(g ⊙ x̂))` with `g = dy ⊙ γ`, plus `dγ` and `dβ`;
+//! - [`gelu`]: the exact (`erf`) GELU and its slope `Φ(x) + x φ(x)`;
+//! - [`rotate`]: the rotary rotation; its backward pass is the rotation back.
+//!
+//! Tasks have a fixed size (rows or elements), and partial sums are added in task order, so the
+//! results are the same on any number of threads; the test
+//! `fused_norm_and_gelu_match_burn_and_do_not_depend_on_the_thread_count` and its rotation
+//! counterpart run them on one and on three. Tensors are moved to the host and back without a
+//! copy where flex holds them contiguous and unshared.
+//!
 //! [`softmax_last`]: crate::layers::softmax_last
 
 // The extension's generated dispatch names ndarray's backend type, deprecated upstream and kept
@@ -55,7 +70,7 @@ use rayon::prelude::*;
 
 use crate::layers::{LAYER_NORM_EPS, MASKED, softmax_last};
 
-/// The fused operations, on every backend that [`sdpa`] and [`target_nll`] send them to.
+/// The fused operations, on every backend that the public functions here send them to.
 #[backend_extension(Flex: cfg(feature = "flex"), NdArray: cfg(feature = "ndarray"), Autodiff)]
 pub trait FusedOps: Backend {
     /// `softmax(q kᵀ / √head_dim, masked) v`: `q` is `[batch, heads, queries, head_dim]`, `k`
@@ -334,12 +349,12 @@ struct NormState {
 }
 
 impl<B: Backend> Backward<B, 3> for NormRows {
-    type State = (NormState, Shape, B::Device);
+    type State = NormState;
 
     fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
         let [node_x, node_gamma, node_beta] = ops.parents;
         let grad = grads.consume::<B>(&ops.node);
-        let (state, shape, device) = ops.state;
+        let (state, shape, device) = (ops.state, grad.shape(), grad.device());
         let (dx, d_gamma, d_beta) = norm_backward(&host::<B>(grad), &state.normed, &state.inv_std, &state.gamma);
         let width = Shape::from([state.gamma.len()]);
         if let Some(node) = node_x {
@@ -425,7 +440,7 @@ impl<B: Backend + FusedOps, C: CheckpointStrategy> FusedOps for Autodiff<B, C> {
                 let (shape, device) = (x.shape(), x.device());
                 let gamma = host::<B>(gamma);
                 let (y, normed, inv_std) = norm_forward(&host::<B>(x), &gamma, &host::<B>(beta));
-                prep.finish((NormState { normed, inv_std, gamma }, shape.clone(), device.clone()), device_tensor::<B>(y, shape, &device))
+                prep.finish(NormState { normed, inv_std, gamma }, device_tensor::<B>(y, shape, &device))
             }
             OpsKind::UnTracked(prep) => prep.finish(B::norm_rows(x.into_primitive(), gamma.into_primitive(), beta.into_primitive())),
         }
