@@ -97,11 +97,7 @@ pub trait FusedOps: Backend {
     /// head_dim]`) turned by its angle, whose cosine and sine `cos` and `sin` (`[positions,
     /// head_dim]`, each frequency written twice) hold: an `f32` host kernel, parallel over rows.
     fn rotate(x: FloatTensor<Self>, cos: FloatTensor<Self>, sin: FloatTensor<Self>) -> FloatTensor<Self> {
-        let (shape, device) = (x.shape(), x.device());
-        let mut values = host::<Self>(x);
-        let d = shape[shape.num_dims() - 1];
-        rotate_rows(&mut values, &host::<Self>(cos), &host::<Self>(sin), d, false);
-        device_tensor::<Self>(values, shape, &device)
+        rotated::<Self>(x, &host::<Self>(cos), &host::<Self>(sin), false)
     }
 
     /// GELU (the exact, `erf` form), element by element: an `f32` host kernel, parallel.
@@ -265,6 +261,14 @@ fn rotate_rows(x: &mut [f32], cos: &[f32], sin: &[f32], d: usize, inverse: bool)
     });
 }
 
+/// `x` turned by [`rotate_rows`] (back, with `inverse`), on the host and returned to `x`'s device.
+fn rotated<B: Backend>(x: FloatTensor<B>, cos: &[f32], sin: &[f32], inverse: bool) -> FloatTensor<B> {
+    let (shape, device) = (x.shape(), x.device());
+    let mut values = host::<B>(x);
+    rotate_rows(&mut values, cos, sin, shape[shape.num_dims() - 1], inverse);
+    device_tensor::<B>(values, shape, &device)
+}
+
 /// `GELU(x) = x Φ(x) = ½ x (1 + erf(x/√2))`, burn's exact form; the host decoder uses it too.
 #[inline(always)]
 pub(crate) fn gelu_value(x: f32) -> f32 {
@@ -381,11 +385,8 @@ impl<B: Backend> Backward<B, 1> for Rotate {
         let [node] = ops.parents;
         let grad = grads.consume::<B>(&ops.node);
         let Some(node) = node else { return };
-        let (shape, device) = (grad.shape(), grad.device());
         let (cos, sin) = ops.state;
-        let mut d_x = host::<B>(grad);
-        rotate_rows(&mut d_x, &cos, &sin, shape[shape.num_dims() - 1], true);
-        grads.register::<B>(node.id, device_tensor::<B>(d_x, shape, &device));
+        grads.register::<B>(node.id, rotated::<B>(grad, &cos, &sin, true));
     }
 }
 
@@ -451,12 +452,9 @@ impl<B: Backend + FusedOps, C: CheckpointStrategy> FusedOps for Autodiff<B, C> {
         let (cos, sin) = (cos.into_primitive(), sin.into_primitive());
         match Rotate.prepare::<C>([x.node()]).compute_bound().stateful() {
             OpsKind::Tracked(prep) => {
-                let x = x.into_primitive();
-                let (shape, device) = (x.shape(), x.device());
                 let (cos, sin) = (host::<B>(cos), host::<B>(sin));
-                let mut values = host::<B>(x);
-                rotate_rows(&mut values, &cos, &sin, shape[shape.num_dims() - 1], false);
-                prep.finish((cos, sin), device_tensor::<B>(values, shape, &device))
+                let y = rotated::<B>(x.into_primitive(), &cos, &sin, false);
+                prep.finish((cos, sin), y)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::rotate(x.into_primitive(), cos, sin)),
         }
@@ -529,9 +527,10 @@ pub fn target_nll_reference(logits: Tensor<3>, targets: Tensor<3, Int>) -> Tenso
     log_softmax(logits, 2).gather(2, targets).neg()
 }
 
-/// Whether the host kernels take these tensors: a device with [`FusedOps`], and `f32` values.
-fn host_kernels_take(tensors: &[&Tensor<1>], x: DType, device: &Device) -> bool {
-    has_fused_ops(device) && x == DType::F32 && tensors.iter().all(|t| t.dtype() == DType::F32)
+/// Whether the host kernels take tensors of these dtypes on `device`: one with [`FusedOps`],
+/// and `f32` values only.
+fn host_kernels_take(device: &Device, dtypes: &[DType]) -> bool {
+    has_fused_ops(device) && dtypes.iter().all(|&d| d == DType::F32)
 }
 
 /// Layer normalisation of `x` over its last axis with `norm`'s scale and shift: one operation
@@ -541,12 +540,13 @@ fn host_kernels_take(tensors: &[&Tensor<1>], x: DType, device: &Device) -> bool 
 /// Under autodiff burn records `LayerNorm` as its ten steps (mean, subtract, square, mean,
 /// add ε, square root, divide, scale, shift), each with a backward pass over the activations,
 /// one thread each on flex. `norm` must have a shift and ε = [`LAYER_NORM_EPS`], as every norm
-/// [`crate::layers`] builds does; the test `fused_norm_and_gelu_match_burns` holds the two paths
+/// [`crate::layers`] builds does; the test
+/// `fused_norm_and_gelu_match_burn_and_do_not_depend_on_the_thread_count` holds the two paths
 /// to each other.
 pub fn layer_norm<const D: usize>(norm: &LayerNorm, x: Tensor<D>) -> Tensor<D> {
     let Some(beta) = &norm.beta else { return norm.forward(x) };
     let (gamma, beta) = (norm.gamma.val(), beta.val());
-    if !host_kernels_take(&[&gamma, &beta], x.dtype(), &x.device()) {
+    if !host_kernels_take(&x.device(), &[x.dtype(), gamma.dtype(), beta.dtype()]) {
         return norm.forward(x);
     }
     Tensor::from_dispatch(<Dispatch as FusedOps>::norm_rows(x.into_dispatch(), gamma.into_dispatch(), beta.into_dispatch()))
@@ -562,7 +562,7 @@ pub fn layer_norm_reference<const D: usize>(norm: &LayerNorm, x: Tensor<D>) -> T
 /// operation with a parallel host kernel where the backend has [`FusedOps`] (its backward pass
 /// is the rotation back), else [`rotate_reference`]; both give the same value bit for bit.
 pub fn rotate(x: Tensor<4>, cos: &Tensor<4>, sin: &Tensor<4>) -> Tensor<4> {
-    if !host_kernels_take(&[], x.dtype(), &x.device()) || cos.dtype() != DType::F32 || sin.dtype() != DType::F32 {
+    if !host_kernels_take(&x.device(), &[x.dtype(), cos.dtype(), sin.dtype()]) {
         return rotate_reference(x, cos, sin);
     }
     let (cos, sin) = (cos.clone().into_dispatch(), sin.clone().into_dispatch());
@@ -584,7 +584,7 @@ pub fn rotate_reference(x: Tensor<4>, cos: &Tensor<4>, sin: &Tensor<4>) -> Tenso
 /// backend has [`FusedOps`], else burn's [`gelu`](burn::tensor::activation::gelu), which on flex
 /// runs forward and backward on one thread.
 pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    if !host_kernels_take(&[], x.dtype(), &x.device()) {
+    if !host_kernels_take(&x.device(), &[x.dtype()]) {
         return burn::tensor::activation::gelu(x);
     }
     Tensor::from_dispatch(<Dispatch as FusedOps>::gelu_exact(x.into_dispatch()))
