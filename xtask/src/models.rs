@@ -15,12 +15,17 @@ use crate::bench::{json_number, machine, python_env, root, target_dir, update_se
 
 pub fn run(args: &[&str]) -> Result<()> {
     let mut backends = vec!["flex", "ndarray", "wgpu"];
+    // As given, so that the table names the command that made it.
+    let mut backends_arg: &str = "";
     let mut python = true;
     let mut dev = false;
     let mut it = args.iter();
     while let Some(&a) = it.next() {
         match a {
-            "--backends" => backends = it.next().context("--backends LIST")?.split(',').collect(),
+            "--backends" => {
+                backends_arg = it.next().context("--backends LIST")?;
+                backends = backends_arg.split(',').collect();
+            }
             "--no-python" => python = false,
             "--dev" => dev = true,
             _ => anyhow::bail!("usage: cargo xtask bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]"),
@@ -90,6 +95,8 @@ pub fn run(args: &[&str]) -> Result<()> {
             fmt(num(j, "decode_uncached_tokens_per_s"), 0),
         ));
     }
+    let backends_flag = if backends_arg.is_empty() { String::new() } else { format!(" --backends {backends_arg}") };
+    let flags = format!("{backends_flag}{}", if dev { " --dev" } else { "" });
     let body = format!(
         "Machine: {}. Command: `cargo xtask bench models{}` (the `models-bench` example, {profile}; tiny preset: 2,048 points, \
          batch 4 × 512 tokens, AdamW; decoding batch 1 with the logits on the host per token, in tokens/s over 512 tokens unless \
@@ -100,7 +107,7 @@ pub fn run(args: &[&str]) -> Result<()> {
          (`HostHourglass::start_threads`, the same logits); \"2 sequences at once\": the sum of two masked runs, one per thread. \"device KV cache\": \
          `Hourglass::step` as tensor operations on the backend; \"no cache\": a full forward pass per token.\n\n{table}\n",
         machine(),
-        if dev { " --dev" } else { "" },
+        flags,
     );
     // The release profile's table has its own section, so the two profiles' runs stand side by side.
     update_section(if dev { "models" } else { "models-release" }, &body)

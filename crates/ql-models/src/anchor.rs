@@ -8,6 +8,7 @@ use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Int, Tensor};
 
 use crate::encoder::{PointEncoder, PointEncoderConfig};
+use crate::fused::linear;
 use crate::hourglass::{DecodeState, DecoderContext, Hourglass, HourglassConfig};
 
 /// The largest Goldberg parameter the topology input is scaled by (`T / T_max`).
@@ -67,8 +68,8 @@ impl TopologyMlp {
     /// `t` is `[batch, 1]` holding `T / T_max`; the result is `[batch, 4, width]`.
     pub fn forward(&self, t: Tensor<2>) -> Tensor<3> {
         let b = t.dims()[0];
-        let h = gelu(self.hidden.forward(gelu(self.input.forward(t))));
-        let out = self.output.forward(h);
+        let h = gelu(linear(&self.hidden, gelu(linear(&self.input, t))));
+        let out = linear(&self.output, h);
         let w = out.dims()[1] / TOPOLOGY_TOKENS;
         out.reshape([b, TOPOLOGY_TOKENS, w])
     }

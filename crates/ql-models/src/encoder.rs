@@ -18,7 +18,7 @@ use burn::module::{Module, Param};
 use burn::nn::{Initializer, LayerNorm, Linear, LinearConfig};
 use burn::tensor::{Device, Int, Tensor};
 
-use crate::fused::layer_norm;
+use crate::fused::{layer_norm, linear};
 use crate::layers::{Attention, AttentionConfig, Block, BlockConfig, FeedForward, fourier_features, fourier_width, norm};
 
 /// Where the encoder's queries come from.
@@ -105,7 +105,7 @@ impl PointEncoder {
         let xyz = points.clone().narrow(2, 0, 3);
         let normals = points.narrow(2, 3, 3);
         let features = Tensor::cat(vec![fourier_features(xyz, self.n_freqs), normals], 2);
-        self.input.forward(features)
+        linear(&self.input, features)
     }
 
     /// Encodes `points` (`[batch, n, 6]`) into latents `[batch, latents, width]`.

@@ -1,5 +1,5 @@
-//! Attention and the next-token loss as single autodiff operations with their own backward
-//! passes.
+//! Attention, the linear layer and the next-token loss as single autodiff operations with their
+//! own backward passes.
 //!
 //! burn 0.22.1's autodiff records an expression as the operations it is written with. Attention
 //! becomes a matrix product, a scale, a mask, the softmax (max, subtract, `exp`, sum and divide,
@@ -11,19 +11,25 @@
 //! falls back to the same composition).
 //!
 //! Here each is one operation, a burn backend extension ([`FusedOps`], burn's `extension`
-//! feature). The forward pass runs on the inner backend, without autodiff, and keeps what the
-//! backward pass needs.
+//! feature), and keeps what its backward pass needs.
 //!
-//! **Attention** ([`sdpa`]) keeps the softmax weights `P` and the output `O`; its value is
-//! bit-identical to [`sdpa_reference`]'s (the same operations in the same order). Backward:
+//! **Attention** ([`sdpa`]) runs on the host, one task per head: `P = softmax(s · q kᵀ)`
+//! (masked) and `O = P v`, with the matrix products of [`crate::gemm`] into buffers the
+//! operation owns, the `[queries, keys]` weights of all heads kept for the backward pass:
 //!
 //! ```text
 //! dV = Pᵀ dO        dP = dO Vᵀ        D = rowsum(dO ⊙ O)   (= rowsum(P ⊙ dP))
 //! dS = P ⊙ (dP − D) dQ = s · dS K     dK = s · dSᵀ Q
 //! ```
 //!
-//! four matrix products and two passes over the scores. Masked scores have `P = 0`, so they get
-//! no gradient, as with the composed mask.
+//! four matrix products and one pass over each head's scores. Hidden keys have `P = 0`, so they
+//! get no gradient, as with the composed mask. Its value agrees with [`sdpa_reference`]'s to
+//! rounding (another matrix-product kernel, another `exp`).
+//!
+//! **The linear layer** ([`linear`]): `y = x W + b` as host matrix products over blocks of 64
+//! rows, backward `dx = dy Wᵀ`, `dW = xᵀ dy` and `db = Σ dy` over the rows. burn's flex
+//! allocates each product's output as a zero-filled byte vector and then copies it into an
+//! aligned buffer, on the calling thread, while the other core waits.
 //!
 //! **The loss** ([`target_nll`]) is `−log softmax(x)[target]` per row, from the fused softmax
 //! `p` and the row maxima: `log Σ exp(x) = max x − log max p`, so the row's `nll = max x −
@@ -31,9 +37,10 @@
 //! keeps `p`; backward, `dx = g · (p − onehot(target))`, one pass and a scatter.
 //!
 //! The extension runs on flex and ndarray, with or without autodiff. On wgpu, whose tensors go
-//! through burn's kernel fusion, [`sdpa`] and [`target_nll`] run their references. The tests
-//! `fused_attention_matches_the_composed_reference` and `fused_loss_matches_log_softmax` hold
-//! the two paths to each other in value and gradient.
+//! through burn's kernel fusion, and for tensors that are not `f32`, every function here runs
+//! its reference. The tests `fused_attention_matches_the_composed_reference`,
+//! `fused_linear_matches_burn_and_does_not_depend_on_the_thread_count` and
+//! `fused_loss_matches_log_softmax` hold the two paths to each other in value and gradient.
 //!
 //! **Host kernels.** Three more operations run as `f32` loops on the host, parallel with rayon,
 //! because flex runs their compositions (or, for GELU, burn's own operation) on one thread
@@ -44,8 +51,9 @@
 //! - [`gelu`]: the exact (`erf`) GELU and its slope `Φ(x) + x φ(x)`;
 //! - [`rotate`]: the rotary rotation; its backward pass is the rotation back.
 //!
-//! Tasks have a fixed size (rows or elements), and partial sums are added in task order, so the
-//! results are the same on any number of threads; the test
+//! Tasks have a fixed size (rows, elements or heads), and partial sums are added in task order,
+//! so the results are the same on any number of threads; the tests of attention and of the
+//! linear layer, and the test
 //! `fused_norm_and_gelu_match_burn_and_do_not_depend_on_the_thread_count` and its rotation
 //! counterpart run them on one and on three. Tensors are moved to the host and back without a
 //! copy where flex holds them contiguous and unshared.
@@ -64,10 +72,11 @@ use burn::backend::tensor::{FloatTensor, IntTensor};
 use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, TensorMetadata, backend_extension};
 use burn::tensor::activation::log_softmax;
 use burn::tensor::ops::IndexingUpdateOp;
-use burn::nn::LayerNorm;
+use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Bool, DType, Device, Int, Shape, Tensor, TensorData, try_read_sync};
 use rayon::prelude::*;
 
+use crate::gemm::{Mat, matmul};
 use crate::layers::{LAYER_NORM_EPS, MASKED, softmax_last};
 
 /// The fused operations, on every backend that the public functions here send them to.
@@ -89,7 +98,7 @@ pub trait FusedOps: Backend {
     /// `[width]`) and ε = [`LAYER_NORM_EPS`]: an `f32` host kernel, parallel over rows.
     fn norm_rows(x: FloatTensor<Self>, gamma: FloatTensor<Self>, beta: FloatTensor<Self>) -> FloatTensor<Self> {
         let (shape, device) = (x.shape(), x.device());
-        let (y, ..) = norm_forward(&host::<Self>(x), &host::<Self>(gamma), &host::<Self>(beta));
+        let (y, ..) = norm_forward(values(&host_data::<Self>(x)), &host::<Self>(gamma), &host::<Self>(beta));
         device_tensor::<Self>(y, shape, &device)
     }
 
@@ -98,6 +107,16 @@ pub trait FusedOps: Backend {
     /// head_dim]`, each frequency written twice) hold: an `f32` host kernel, parallel over rows.
     fn rotate(x: FloatTensor<Self>, cos: FloatTensor<Self>, sin: FloatTensor<Self>) -> FloatTensor<Self> {
         rotated::<Self>(x, &host::<Self>(cos), &host::<Self>(sin), false)
+    }
+
+    /// `x W + b` over the last axis of `x` (`[.., d_in]`), with `weight` `[d_in, d_out]` and
+    /// `bias` `[d_out]`: `f32` host matrix products, parallel over blocks of rows.
+    fn linear(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self> {
+        let (shape, device) = (x.shape(), x.device());
+        let [d_in, d_out] = weight.shape().dims::<2>();
+        let (x, weight, bias) = (host_data::<Self>(x), host_data::<Self>(weight), host_data::<Self>(bias));
+        let y = linear_forward(values(&x), values(&weight), values(&bias), d_in, d_out);
+        device_tensor::<Self>(y, with_last(shape, d_out), &device)
     }
 
     /// GELU (the exact, `erf` form), element by element: an `f32` host kernel, parallel.
@@ -115,27 +134,146 @@ impl FusedOps for burn::backend::Flex {}
 #[cfg(feature = "ndarray")]
 impl FusedOps for burn::backend::NdArray {}
 
-/// Attention's forward pass on a backend without autodiff: the output and the softmax weights.
+/// Attention's sizes: `pairs` (batch × heads) independent heads of `queries` and `keys` rows,
+/// `width` wide.
+#[derive(Clone, Copy, Debug)]
+struct Heads {
+    pairs: usize,
+    queries: usize,
+    keys: usize,
+    width: usize,
+}
+
+/// What attention's backward pass keeps, on the host: the inputs, the softmax weights `P` and the
+/// output `O`, each head's rows after the other's.
+#[derive(Clone, Debug)]
+struct AttentionState {
+    q: TensorData,
+    k: TensorData,
+    v: TensorData,
+    weights: Vec<f32>,
+    output: Vec<f32>,
+    heads: Heads,
+}
+
+/// Attention's forward pass on the host, one task per head: `P = softmax(s · q kᵀ)` (masked),
+/// then `O = P v`. Returns the output tensor and what the backward pass needs.
 fn attention_forward<B: Backend>(
     q: FloatTensor<B>,
     k: FloatTensor<B>,
     v: FloatTensor<B>,
     causal: bool,
-) -> (FloatTensor<B>, FloatTensor<B>) {
-    let [b, h, tq, dh] = q.shape().dims::<4>();
-    let tk = k.shape().dims::<4>()[2];
-    let scores = B::float_mul_scalar(B::float_matmul(q, B::float_transpose(k)), scale(dh).into());
-    let scores = if causal {
-        assert_eq!(tq, tk, "causal attention needs as many keys as queries");
-        let device = scores.device();
-        let above: Vec<bool> = (0..tq * tk).map(|i| i % tk > i / tk).collect();
-        let mask = B::bool_from_data(TensorData::new(above, [1, 1, tq, tk]), &device);
-        B::float_mask_fill(scores, B::bool_expand(mask, [b, h, tq, tk].into()), MASKED.into())
-    } else {
-        scores
-    };
-    let weights = B::softmax(scores, 3);
-    (B::float_matmul(weights.clone(), v), weights)
+) -> (FloatTensor<B>, AttentionState) {
+    let (shape, device) = (q.shape(), q.device());
+    let [b, h, queries, width] = shape.dims::<4>();
+    let keys = k.shape().dims::<4>()[2];
+    assert!(!causal || queries == keys, "causal attention needs as many keys as queries");
+    let heads = Heads { pairs: b * h, queries, keys, width };
+    let (q, k, v) = (host_data::<B>(q), host_data::<B>(k), host_data::<B>(v));
+    let (qs, ks, vs) = (values(&q), values(&k), values(&v));
+    let mut weights = vec![0.0; heads.pairs * queries * keys];
+    let mut output = vec![0.0; heads.pairs * queries * width];
+    let s = scale(width) as f32;
+    weights.par_chunks_mut((queries * keys).max(1)).zip(output.par_chunks_mut((queries * width).max(1))).enumerate().for_each(|(pair, (p, o))| {
+        let (q, k, v) = head(qs, ks, vs, heads, pair);
+        matmul(s, q, k.t(), p, false);
+        for (i, row) in p.chunks_mut(keys).enumerate() {
+            softmax_row(row, if causal { i + 1 } else { keys });
+        }
+        matmul(1.0, Mat::new(p, queries, keys), v, o, false);
+    });
+    let out = device_tensor::<B>(output.clone(), shape, &device);
+    (out, AttentionState { q, k, v, weights, output, heads })
+}
+
+/// Head `pair`'s queries, keys and values.
+fn head<'a>(q: &'a [f32], k: &'a [f32], v: &'a [f32], heads: Heads, pair: usize) -> (Mat<'a>, Mat<'a>, Mat<'a>) {
+    let Heads { queries, keys, width, .. } = heads;
+    let rows = |x: &'a [f32], n: usize| Mat::new(&x[pair * n * width..(pair + 1) * n * width], n, width);
+    (rows(q, queries), rows(k, keys), rows(v, keys))
+}
+
+/// A row of scores turned into softmax weights over its first `visible` entries; the rest
+/// (the causal mask's hidden keys) get weight 0. The maximum and the sum run over eight lanes
+/// combined in a fixed order, so that the loops vectorise.
+fn softmax_row(row: &mut [f32], visible: usize) {
+    let (seen, hidden) = row.split_at_mut(visible);
+    let max = lanes(seen, f32::NEG_INFINITY, f32::max).into_iter().fold(f32::NEG_INFINITY, f32::max);
+    seen.iter_mut().for_each(|x| *x = exp_or_zero(*x - max));
+    let inv = 1.0 / lanes(seen, 0.0, |a, b| a + b).iter().sum::<f32>();
+    seen.iter_mut().for_each(|x| *x *= inv);
+    hidden.fill(0.0);
+}
+
+/// `values` folded into eight lanes: lane `i` takes the elements at `i`, `i + 8`, … in order.
+#[inline(always)]
+fn lanes(values: &[f32], init: f32, f: impl Fn(f32, f32) -> f32) -> [f32; 8] {
+    let mut acc = [init; 8];
+    let chunks = values.chunks_exact(8);
+    let rest = chunks.remainder();
+    for chunk in chunks {
+        for (a, &x) in acc.iter_mut().zip(chunk) {
+            *a = f(*a, x);
+        }
+    }
+    for (a, &x) in acc.iter_mut().zip(rest) {
+        *a = f(*a, x);
+    }
+    acc
+}
+
+/// `eˣ` in `f32`, or 0 where it would be below `f32`'s smallest normal number (a softmax weight
+/// or a Gaussian that small is 0 to `f32` anyway). Branch-free, so that loops over it
+/// vectorise: `eˣ = 2ⁿ · eʳ` with `n = round(x / ln 2)` and `r = x − n ln 2` (ln 2 in two
+/// parts), `eʳ` from Cephes' `expf` polynomial. The test `exp_or_zero_matches_libm` holds it to
+/// libm's `expf`, which took a third of a training step's samples when called here.
+#[inline(always)]
+pub(crate) fn exp_or_zero(x: f32) -> f32 {
+    const ROUND: f32 = 12_582_912.0; // 1.5 · 2²³: adding and subtracting it rounds to an integer
+    let clamped = x.clamp(-87.0, 88.0);
+    let n = (clamped * std::f32::consts::LOG2_E + ROUND) - ROUND;
+    let r = clamped - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let p = 1.987_569_1e-4_f32;
+    let p = p * r + 1.398_199_9e-3;
+    let p = p * r + 8.333_452e-3;
+    let p = p * r + 4.166_579_6e-2;
+    let p = p * r + 1.666_666_5e-1;
+    let p = p * r + 0.5;
+    let e = p * r * r + r + 1.0;
+    let scale = f32::from_bits((((n as i32) + 127) << 23) as u32);
+    if x < -87.0 { 0.0 } else { e * scale }
+}
+
+/// Attention's backward pass on the host, one task per head (see the module docs): `dq`, `dk`
+/// and `dv` for the output's gradient `grad`.
+fn attention_backward(state: &AttentionState, grad: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let AttentionState { heads, .. } = *state;
+    let Heads { pairs, queries, keys, width } = heads;
+    let (qs, ks, vs) = (values(&state.q), values(&state.k), values(&state.v));
+    let s = scale(width) as f32;
+    let (mut dq, mut dk, mut dv) = (vec![0.0; pairs * queries * width], vec![0.0; pairs * keys * width], vec![0.0; pairs * keys * width]);
+    let tasks = dq.par_chunks_mut((queries * width).max(1)).zip(dk.par_chunks_mut((keys * width).max(1))).zip(dv.par_chunks_mut((keys * width).max(1)));
+    tasks.enumerate().for_each(|(pair, ((dq, dk), dv))| {
+        let (q, k, v) = head(qs, ks, vs, heads, pair);
+        let p_values = &state.weights[pair * queries * keys..(pair + 1) * queries * keys];
+        let p = Mat::new(p_values, queries, keys);
+        let rows = pair * queries * width..(pair + 1) * queries * width;
+        let (g_values, o_values) = (&grad[rows.clone()], &state.output[rows]);
+        let g = Mat::new(g_values, queries, width);
+        matmul(1.0, p.t(), g, dv, false);
+        // dS = P ⊙ (dO vᵀ − rowsum(dO ⊙ O)), row by row in place.
+        let mut d_scores = vec![0.0; queries * keys];
+        matmul(1.0, g, v.t(), &mut d_scores, false);
+        let rows = d_scores.chunks_mut(keys).zip(p_values.chunks(keys)).zip(g_values.chunks(width).zip(o_values.chunks(width)));
+        for ((ds, p), (g, o)) in rows {
+            let d: f32 = g.iter().zip(o).map(|(g, o)| g * o).sum();
+            ds.iter_mut().zip(p).for_each(|(ds, &p)| *ds = p * (*ds - d));
+        }
+        let ds = Mat::new(&d_scores, queries, keys);
+        matmul(s, ds, k, dq, false);
+        matmul(s, ds.t(), q, dk, false);
+    });
+    (dq, dk, dv)
 }
 
 fn scale(head_dim: usize) -> f64 {
@@ -159,8 +297,17 @@ const ELEMENTS_PER_TASK: usize = 1 << 14;
 /// A CPU tensor's values, row-major (moved out without a copy where the tensor is contiguous
 /// and not shared).
 fn host<B: Backend>(tensor: FloatTensor<B>) -> Vec<f32> {
-    let data = try_read_sync(B::float_into_data(tensor)).expect("CPU tensors read synchronously").expect("a CPU tensor reads");
-    data.try_into_vec::<f32>().expect("the host kernels run on f32 tensors (checked by their callers)")
+    host_data::<B>(tensor).try_into_vec::<f32>().expect("the host kernels run on f32 tensors (checked by their callers)")
+}
+
+/// A CPU tensor's values, row-major, as burn hands them over (without a copy where the tensor
+/// is contiguous and not shared); [`values`] reads them in place.
+fn host_data<B: Backend>(tensor: FloatTensor<B>) -> TensorData {
+    try_read_sync(B::float_into_data(tensor)).expect("CPU tensors read synchronously").expect("a CPU tensor reads")
+}
+
+fn values(data: &TensorData) -> &[f32] {
+    data.as_slice::<f32>().expect("the host kernels run on f32 tensors (checked by their callers)")
 }
 
 fn device_tensor<B: Backend>(values: Vec<f32>, shape: Shape, device: &B::Device) -> FloatTensor<B> {
@@ -269,6 +416,57 @@ fn rotated<B: Backend>(x: FloatTensor<B>, cos: &[f32], sin: &[f32], inverse: boo
     device_tensor::<B>(values, shape, &device)
 }
 
+/// Rows per parallel task of the linear layer's host products.
+const PRODUCT_ROWS_PER_TASK: usize = 64;
+
+/// `shape` with its last axis `n` long.
+fn with_last(mut shape: Shape, n: usize) -> Shape {
+    *shape.as_mut_slice().last_mut().expect("a linear layer's input has an axis") = n;
+    shape
+}
+
+/// `y = x W + b` for the `k`-wide rows of `x`, `W` (`k × n`) and `b` (`n`): each block of rows
+/// starts as copies of `b` and gets `x W` added.
+fn linear_forward(x: &[f32], w: &[f32], b: &[f32], k: usize, n: usize) -> Vec<f32> {
+    let m = x.len() / k.max(1);
+    let (x, w) = (Mat::new(x, m, k), Mat::new(w, k, n));
+    let mut y = vec![0.0; m * n];
+    y.par_chunks_mut(PRODUCT_ROWS_PER_TASK * n.max(1)).enumerate().for_each(|(task, y)| {
+        y.chunks_mut(n).for_each(|row| row.copy_from_slice(b));
+        matmul(1.0, x.rows(task * PRODUCT_ROWS_PER_TASK, y.len() / n), w, y, true);
+    });
+    y
+}
+
+/// The gradients of [`linear_forward`] for the output's gradient `g` (`m × n`), each where
+/// `need` asks for it: `dx = g Wᵀ`, `dW = xᵀ g` and `db`, the column sums of `g` (added row
+/// by row, in order).
+fn linear_backward(g: &[f32], x: &[f32], w: &[f32], k: usize, n: usize, need: [bool; 3]) -> [Option<Vec<f32>>; 3] {
+    let m = g.len() / n.max(1);
+    let (g_rows, x, w) = (Mat::new(g, m, n), Mat::new(x, m, k), Mat::new(w, k, n));
+    // Row blocks of a product `a b` into a new `rows × cols` buffer.
+    let product = |a: Mat, b: Mat, cols: usize| {
+        let mut c = vec![0.0; a.shape().0 * cols];
+        c.par_chunks_mut(PRODUCT_ROWS_PER_TASK * cols.max(1)).enumerate().for_each(|(task, c)| {
+            matmul(1.0, a.rows(task * PRODUCT_ROWS_PER_TASK, c.len() / cols), b, c, false);
+        });
+        c
+    };
+    let dx = need[0].then(|| product(g_rows, w.t(), k));
+    let dw = need[1].then(|| product(x.t(), g_rows, n));
+    let db = need[2].then(|| {
+        let mut db = vec![0.0; n];
+        db.par_chunks_mut(PRODUCT_ROWS_PER_TASK).enumerate().for_each(|(task, db)| {
+            let start = task * PRODUCT_ROWS_PER_TASK;
+            for row in g.chunks(n) {
+                db.iter_mut().zip(&row[start..]).for_each(|(d, &v)| *d += v);
+            }
+        });
+        db
+    });
+    [dx, dw, db]
+}
+
 /// `GELU(x) = x Φ(x) = ½ x (1 + erf(x/√2))`, burn's exact form; the host decoder uses it too.
 #[inline(always)]
 pub(crate) fn gelu_value(x: f32) -> f32 {
@@ -278,7 +476,7 @@ pub(crate) fn gelu_value(x: f32) -> f32 {
 /// `GELU′(x) = Φ(x) + x φ(x)`.
 fn gelu_slope(x: f32) -> f32 {
     let inv_sqrt_2pi = 0.5 * std::f32::consts::FRAC_2_SQRT_PI * std::f32::consts::FRAC_1_SQRT_2;
-    0.5 * (1.0 + libm::erff(x / std::f32::consts::SQRT_2)) + x * inv_sqrt_2pi * (-0.5 * x * x).exp()
+    0.5 * (1.0 + libm::erff(x / std::f32::consts::SQRT_2)) + x * inv_sqrt_2pi * exp_or_zero(-0.5 * x * x)
 }
 
 fn map_in_place(values: &mut [f32], f: impl Fn(f32) -> f32 + Sync) {
@@ -289,32 +487,20 @@ fn map_in_place(values: &mut [f32], f: impl Fn(f32) -> f32 + Sync) {
 #[derive(Debug)]
 struct Sdpa;
 
-/// What attention's backward pass keeps: `q`, `k`, `v`, the softmax weights and the output.
-type SdpaState<B> = (FloatTensor<B>, FloatTensor<B>, FloatTensor<B>, FloatTensor<B>, FloatTensor<B>);
-
 impl<B: Backend> Backward<B, 3> for Sdpa {
-    type State = SdpaState<B>;
+    type State = AttentionState;
 
     fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
         let [node_q, node_k, node_v] = ops.parents;
         let grad = grads.consume::<B>(&ops.node);
-        let (q, k, v, weights, output) = ops.state;
-        let s = scale(q.shape().dims::<4>()[3]);
-        if node_q.is_some() || node_k.is_some() {
-            let d_weights = B::float_matmul(grad.clone(), B::float_transpose(v));
-            let rows = B::float_sum_dim(B::float_mul(grad.clone(), output), 3);
-            let d_scores = B::float_mul(weights.clone(), B::float_sub(d_weights, rows));
-            if let Some(node) = node_k {
-                let dk = B::float_matmul(B::float_transpose(d_scores.clone()), q);
-                grads.register::<B>(node.id, B::float_mul_scalar(dk, s.into()));
+        let device = grad.device();
+        let state = ops.state;
+        let (shape_q, shape_kv) = (state.q.shape().clone(), state.k.shape().clone());
+        let (dq, dk, dv) = attention_backward(&state, values(&host_data::<B>(grad)));
+        for (node, d, shape) in [(node_q, dq, shape_q), (node_k, dk, shape_kv.clone()), (node_v, dv, shape_kv)] {
+            if let Some(node) = node {
+                grads.register::<B>(node.id, device_tensor::<B>(d, shape, &device));
             }
-            if let Some(node) = node_q {
-                let dq = B::float_matmul(d_scores, k);
-                grads.register::<B>(node.id, B::float_mul_scalar(dq, s.into()));
-            }
-        }
-        if let Some(node) = node_v {
-            grads.register::<B>(node.id, B::float_matmul(B::float_transpose(weights), grad));
         }
     }
 }
@@ -359,7 +545,7 @@ impl<B: Backend> Backward<B, 3> for NormRows {
         let [node_x, node_gamma, node_beta] = ops.parents;
         let grad = grads.consume::<B>(&ops.node);
         let (state, shape, device) = (ops.state, grad.shape(), grad.device());
-        let (dx, d_gamma, d_beta) = norm_backward(&host::<B>(grad), &state.normed, &state.inv_std, &state.gamma);
+        let (dx, d_gamma, d_beta) = norm_backward(values(&host_data::<B>(grad)), &state.normed, &state.inv_std, &state.gamma);
         let width = Shape::from([state.gamma.len()]);
         if let Some(node) = node_x {
             grads.register::<B>(node.id, device_tensor::<B>(dx, shape, &device));
@@ -369,6 +555,38 @@ impl<B: Backend> Backward<B, 3> for NormRows {
         }
         if let Some(node) = node_beta {
             grads.register::<B>(node.id, device_tensor::<B>(d_beta, width, &device));
+        }
+    }
+}
+
+/// The backward pass of [`FusedOps::linear`] under autodiff.
+#[derive(Debug)]
+struct Dense;
+
+/// What the linear layer's backward pass keeps, on the host: the input and the weight.
+#[derive(Clone, Debug)]
+struct DenseState {
+    x: TensorData,
+    weight: TensorData,
+}
+
+impl<B: Backend> Backward<B, 3> for Dense {
+    type State = DenseState;
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let [node_x, node_w, node_b] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let device = grad.device();
+        let DenseState { x, weight } = ops.state;
+        let (x_shape, w_shape) = (x.shape().clone(), weight.shape().clone());
+        let [k, n] = [w_shape[0], w_shape[1]];
+        let need = [node_x.is_some(), node_w.is_some(), node_b.is_some()];
+        let grad = host_data::<B>(grad);
+        let [dx, dw, db] = linear_backward(values(&grad), values(&x), values(&weight), k, n, need);
+        for (node, d, shape) in [(node_x, dx, x_shape), (node_w, dw, w_shape), (node_b, db, Shape::from([n]))] {
+            if let (Some(node), Some(d)) = (node, d) {
+                grads.register::<B>(node.id, device_tensor::<B>(d, shape, &device));
+            }
         }
     }
 }
@@ -414,9 +632,8 @@ impl<B: Backend + FusedOps, C: CheckpointStrategy> FusedOps for Autodiff<B, C> {
     fn sdpa(q: FloatTensor<Self>, k: FloatTensor<Self>, v: FloatTensor<Self>, causal: bool) -> FloatTensor<Self> {
         match Sdpa.prepare::<C>([q.node(), k.node(), v.node()]).compute_bound().stateful() {
             OpsKind::Tracked(prep) => {
-                let (q, k, v) = (q.into_primitive(), k.into_primitive(), v.into_primitive());
-                let (output, weights) = attention_forward::<B>(q.clone(), k.clone(), v.clone(), causal);
-                prep.finish((q, k, v, weights, output.clone()), output)
+                let (output, state) = attention_forward::<B>(q.into_primitive(), k.into_primitive(), v.into_primitive(), causal);
+                prep.finish(state, output)
             }
             OpsKind::UnTracked(prep) => {
                 prep.finish(B::sdpa(q.into_primitive(), k.into_primitive(), v.into_primitive(), causal))
@@ -440,7 +657,7 @@ impl<B: Backend + FusedOps, C: CheckpointStrategy> FusedOps for Autodiff<B, C> {
                 let (x, gamma, beta) = (x.into_primitive(), gamma.into_primitive(), beta.into_primitive());
                 let (shape, device) = (x.shape(), x.device());
                 let gamma = host::<B>(gamma);
-                let (y, normed, inv_std) = norm_forward(&host::<B>(x), &gamma, &host::<B>(beta));
+                let (y, normed, inv_std) = norm_forward(values(&host_data::<B>(x)), &gamma, &host::<B>(beta));
                 prep.finish(NormState { normed, inv_std, gamma }, device_tensor::<B>(y, shape, &device))
             }
             OpsKind::UnTracked(prep) => prep.finish(B::norm_rows(x.into_primitive(), gamma.into_primitive(), beta.into_primitive())),
@@ -457,6 +674,20 @@ impl<B: Backend + FusedOps, C: CheckpointStrategy> FusedOps for Autodiff<B, C> {
                 prep.finish((cos, sin), y)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::rotate(x.into_primitive(), cos, sin)),
+        }
+    }
+
+    fn linear(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self> {
+        match Dense.prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let (x, weight, bias) = (x.into_primitive(), weight.into_primitive(), bias.into_primitive());
+                let (shape, device) = (x.shape(), x.device());
+                let [d_in, d_out] = weight.shape().dims::<2>();
+                let (x, weight, bias) = (host_data::<B>(x), host_data::<B>(weight), host_data::<B>(bias));
+                let y = linear_forward(values(&x), values(&weight), values(&bias), d_in, d_out);
+                prep.finish(DenseState { x, weight }, device_tensor::<B>(y, with_last(shape, d_out), &device))
+            }
+            OpsKind::UnTracked(prep) => prep.finish(<B as FusedOps>::linear(x.into_primitive(), weight.into_primitive(), bias.into_primitive())),
         }
     }
 
@@ -491,7 +722,8 @@ pub fn has_fused_ops(device: &Device) -> bool {
 /// the fused operation where the backend has it ([`has_fused_ops`]), else [`sdpa_reference`].
 /// Both give the same value; under autodiff the gradients agree to rounding.
 pub fn sdpa(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, causal: bool) -> Tensor<4> {
-    if !has_fused_ops(&q.device()) {
+    let [b, h, queries, _] = q.dims();
+    if b * h * queries < HOST_MIN_ROWS || !host_kernels_take(&q.device(), &[q.dtype(), k.dtype(), v.dtype()]) {
         return sdpa_reference(q, k, v, causal);
     }
     let out = <Dispatch as FusedOps>::sdpa(q.into_dispatch(), k.into_dispatch(), v.into_dispatch(), causal);
@@ -526,6 +758,12 @@ pub fn target_nll(logits: Tensor<3>, targets: Tensor<3, Int>) -> Tensor<3> {
 pub fn target_nll_reference(logits: Tensor<3>, targets: Tensor<3, Int>) -> Tensor<3> {
     log_softmax(logits, 2).gather(2, targets).neg()
 }
+
+/// The fewest rows (query rows, over all heads, for attention) that [`linear`] and [`sdpa`]
+/// take to the host: below it, reading the weights (or the cached keys and values) to the host
+/// costs more than it saves, and a decoding step on the device, one row at a time, was 2 to 10
+/// times slower on the host path (docs/BENCHMARKS.md).
+pub const HOST_MIN_ROWS: usize = 128;
 
 /// Whether the host kernels take tensors of these dtypes on `device`: one with [`FusedOps`],
 /// and `f32` values only.
@@ -588,4 +826,50 @@ pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
         return burn::tensor::activation::gelu(x);
     }
     Tensor::from_dispatch(<Dispatch as FusedOps>::gelu_exact(x.into_dispatch()))
+}
+
+/// `layer` applied to the last axis of `x`: one operation with parallel host matrix products
+/// and its own backward pass where the backend has [`FusedOps`] (and the tensors are `f32`),
+/// else burn's [`Linear::forward`] ([`linear_reference`]). A layer without a bias always takes
+/// burn's path.
+pub fn linear<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
+    let Some(bias) = &layer.bias else { return layer.forward(x) };
+    let (weight, bias) = (layer.weight.val(), bias.val());
+    let rows = x.shape().num_elements() / weight.dims()[0].max(1);
+    if rows < HOST_MIN_ROWS || !host_kernels_take(&x.device(), &[x.dtype(), weight.dtype(), bias.dtype()]) {
+        return layer.forward(x);
+    }
+    Tensor::from_dispatch(<Dispatch as FusedOps>::linear(x.into_dispatch(), weight.into_dispatch(), bias.into_dispatch()))
+}
+
+/// burn's [`Linear::forward`]: the reference for [`linear`], and its path on wgpu.
+pub fn linear_reference<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
+    layer.forward(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::exp_or_zero;
+
+    #[test]
+    fn exp_or_zero_matches_libm() {
+        // Every 2⁻¹⁰ from −100 to 88, and the points where the polynomial's range reduction
+        // changes `n`.
+        let grid = (-100 * 1024..=88 * 1024).map(|i| i as f32 / 1024.0);
+        let steps = (-126..=126).map(|n| n as f32 * std::f32::consts::LN_2 * 0.5);
+        let mut worst = 0.0f64;
+        for x in grid.chain(steps) {
+            let got = exp_or_zero(x);
+            if x < -87.0 {
+                assert_eq!(got, 0.0, "exp({x}) is below the smallest normal number");
+                continue;
+            }
+            let exact = (x as f64).exp();
+            let error = ((got as f64 - exact) / exact).abs();
+            assert!(got.is_normal() && error < 3e-7, "exp({x}) = {got}, off by {error:e} (relative)");
+            worst = worst.max(error);
+        }
+        // libm's `expf` itself is within 0.5 ulp, 6e-8; the polynomial may be a few times that.
+        assert!(worst > 0.0, "a result this exact means the reference is the function itself");
+    }
 }

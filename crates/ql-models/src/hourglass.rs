@@ -32,7 +32,7 @@ use burn::module::Module;
 use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, Linear, LinearConfig};
 use burn::tensor::{Device, Int, Tensor};
 
-use crate::fused::layer_norm;
+use crate::fused::{layer_norm, linear};
 use crate::layers::{Block, BlockConfig, KvCache, Rope, norm};
 
 /// The shortening factor: one short token per coordinate triple.
@@ -162,16 +162,16 @@ impl Hourglass {
         let residual = x.clone();
         let shifted = Tensor::cat(vec![Tensor::zeros([b, SHORTEN - 1, d], &device), x.narrow(1, 0, padded - (SHORTEN - 1))], 1);
         let n_short = padded / SHORTEN;
-        let mut s = self.shorten.forward(shifted.reshape([b, n_short, SHORTEN * d]));
+        let mut s = linear(&self.shorten, shifted.reshape([b, n_short, SHORTEN * d]));
         let rope_short = Rope::new(self.rope_theta, self.head_dim(), 0..n_short, &device);
         for (block, ctx) in self.short.iter().zip(&context.short) {
             s = block.forward(s, ctx.as_ref(), Some(&rope_short), true);
         }
-        let mut x = self.upsample.forward(s).reshape([b, padded, d]) + residual;
+        let mut x = linear(&self.upsample, s).reshape([b, padded, d]) + residual;
         for (block, ctx) in self.post.iter().zip(&context.post) {
             x = block.forward(x, ctx.as_ref(), Some(&rope), true);
         }
-        self.head.forward(layer_norm(&self.norm, x)).narrow(1, 0, t)
+        linear(&self.head, layer_norm(&self.norm, x)).narrow(1, 0, t)
     }
 
     /// A fresh decoding state for a batch of `batch` sequences.
@@ -218,12 +218,12 @@ impl Hourglass {
             let mut group: Vec<Tensor<3>> =
                 (0..SHORTEN - state.recent.len()).map(|_| Tensor::zeros([b, 1, d], &device)).collect();
             group.extend(state.recent.iter().cloned());
-            let mut s = self.shorten.forward(Tensor::cat(group, 1).reshape([b, 1, SHORTEN * d]));
+            let mut s = linear(&self.shorten, Tensor::cat(group, 1).reshape([b, 1, SHORTEN * d]));
             let rope_short = state.rope_short.at(j);
             for ((block, ctx), cache) in self.short.iter().zip(&context.short).zip(&mut state.short) {
                 s = block.step(s, ctx.as_ref(), Some(&rope_short), cache);
             }
-            state.expanded = Some(self.upsample.forward(s).reshape([b, SHORTEN, d]));
+            state.expanded = Some(linear(&self.upsample, s).reshape([b, SHORTEN, d]));
         }
         let up = state.expanded.as_ref().expect("set at every position divisible by 3").clone().narrow(1, t % SHORTEN, 1);
         let mut x = up + x;
@@ -231,7 +231,7 @@ impl Hourglass {
             x = block.step(x, ctx.as_ref(), Some(&rope), cache);
         }
         state.position += 1;
-        self.head.forward(layer_norm(&self.norm, x)).reshape([b, self.vocab_size()])
+        linear(&self.head, layer_norm(&self.norm, x)).reshape([b, self.vocab_size()])
     }
 }
 

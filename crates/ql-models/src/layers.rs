@@ -11,7 +11,7 @@ use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use crate::fused::{gelu, layer_norm, rotate, sdpa};
+use crate::fused::{gelu, layer_norm, linear, rotate, sdpa};
 
 /// The value that masked attention scores take before the softmax (finite, so a fully masked
 /// row gives a uniform distribution instead of NaN).
@@ -157,18 +157,18 @@ impl Attention {
     /// Keys and values of a context (`[batch, tokens, d_context]`), split into heads; decoding
     /// computes them once per sequence.
     pub fn context(&self, context: Tensor<3>) -> (Tensor<4>, Tensor<4>) {
-        (self.split(self.key.forward(context.clone())), self.split(self.value.forward(context)))
+        (self.split(linear(&self.key, context.clone())), self.split(linear(&self.value, context)))
     }
 
     fn attend(&self, q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, causal: bool) -> Tensor<3> {
-        self.output.forward(Self::merge(sdpa(q, k, v, causal)))
+        linear(&self.output, Self::merge(sdpa(q, k, v, causal)))
     }
 
     /// Queries, keys and values of `x` split into heads, queries and keys rotated by `rope`.
     fn self_qkv(&self, x: Tensor<3>, rope: Option<&Rope>) -> (Tensor<4>, Tensor<4>, Tensor<4>) {
-        let q = self.split(self.query.forward(x.clone()));
-        let k = self.split(self.key.forward(x.clone()));
-        let v = self.split(self.value.forward(x));
+        let q = self.split(linear(&self.query, x.clone()));
+        let k = self.split(linear(&self.key, x.clone()));
+        let v = self.split(linear(&self.value, x));
         match rope {
             Some(rope) => (rope.apply(q), rope.apply(k), v),
             None => (q, k, v),
@@ -192,7 +192,7 @@ impl Attention {
 
     /// Cross-attention to a context whose keys and values come from [`Attention::context`].
     pub fn forward_cross(&self, x: Tensor<3>, context: &(Tensor<4>, Tensor<4>)) -> Tensor<3> {
-        let q = self.split(self.query.forward(x));
+        let q = self.split(linear(&self.query, x));
         self.attend(q, context.0.clone(), context.1.clone(), false)
     }
 }
@@ -236,7 +236,7 @@ impl FeedForward {
 
     /// Applies it token by token.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        self.down.forward(gelu(self.up.forward(x)))
+        linear(&self.down, gelu(linear(&self.up, x)))
     }
 }
 

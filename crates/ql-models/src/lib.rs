@@ -38,6 +38,7 @@ pub mod data;
 pub mod encoder;
 mod error;
 pub mod fused;
+mod gemm;
 pub mod host;
 pub mod hourglass;
 pub mod layers;

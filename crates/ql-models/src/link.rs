@@ -18,7 +18,7 @@ use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, Linear, LinearConfig};
 use burn::tensor::{Device, Int, Tensor};
 
 use crate::encoder::{PointEncoder, PointEncoderConfig};
-use crate::fused::layer_norm;
+use crate::fused::{layer_norm, linear};
 use crate::layers::{Block, BlockConfig, fourier_features, fourier_width, norm};
 
 /// Kind ids of [`LinkModel::forward`]'s `kinds` input.
@@ -96,7 +96,7 @@ impl LinkModel {
     /// shape sampled as `points` (`[batch, n, 6]`).
     pub fn forward(&self, points: Tensor<3>, positions: Tensor<3>, kinds: Tensor<2, Int>) -> Tensor<3> {
         let latents = self.encoder.forward(points, None);
-        let mut x = self.input.forward(fourier_features(positions, self.n_freqs)) + self.kind.forward(kinds);
+        let mut x = linear(&self.input, fourier_features(positions, self.n_freqs)) + self.kind.forward(kinds);
         for block in &self.blocks {
             let context = block.context(&latents);
             x = block.forward(x, context.as_ref(), None, false);

@@ -473,8 +473,10 @@ fn fused_attention_matches_the_composed_reference() {
         let data: Vec<f32> = (0..n).map(|_| (rng.next_f64() * 4.0 - 2.0) as f32).collect();
         TensorData::new(data, shape)
     };
-    // Causal self-attention, and cross-attention with more keys than queries.
-    for (tq, tk, causal) in [(6, 6, true), (4, 9, false), (1, 5, false)] {
+    // Causal self-attention and cross-attention with more keys than queries, both with enough
+    // query rows for the host path (`HOST_MIN_ROWS`), and one query (burn's path).
+    assert!(2 * 3 * 22 >= ql_models::fused::HOST_MIN_ROWS);
+    for (tq, tk, causal) in [(24, 24, true), (22, 31, false), (1, 5, false)] {
         let (q, k, v) = (random([2, 3, tq, 8]), random([2, 3, tk, 8]), random([2, 3, tk, 8]));
         let w = random([2, 3, tq, 8]);
         let run = |f: &dyn Fn(Tensor<4>, Tensor<4>, Tensor<4>) -> Tensor<4>| {
@@ -504,6 +506,11 @@ fn fused_attention_matches_the_composed_reference() {
             let v0 = v.clone().try_into_vec::<f32>().expect("f32 data")[..8].to_vec();
             assert!(max_abs_diff(first, &v0) < 1e-6, "the causal mask leaks later keys into query 0");
         }
+        // One thread or three: bit for bit the same value and gradients.
+        let pool = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+        let fused = |q, k, v| sdpa(q, k, v, causal);
+        let (one, three) = (pool(1).install(|| run(&fused)), pool(3).install(|| run(&fused)));
+        assert!(one == three && one == (out.clone(), grads.clone()), "{tq}x{tk}: attention depends on the thread count");
     }
 }
 
@@ -592,6 +599,48 @@ fn fused_norm_and_gelu_match_burn_and_do_not_depend_on_the_thread_count() {
     assert!(one == three && one == (y.clone(), dx.clone(), dg.clone(), db.clone()), "layer norm depends on the thread count");
     let gelu_fused = |x| gelu(x);
     assert!(pool(1).install(|| run(&gelu_fused)).1 == pool(3).install(|| run(&gelu_fused)).1, "gelu's gradient depends on the thread count");
+}
+
+#[test]
+fn fused_linear_matches_burn_and_does_not_depend_on_the_thread_count() {
+    use burn::module::Param;
+    use burn::nn::LinearConfig;
+    use ql_models::fused::{linear, linear_reference};
+    let device = device().autodiff();
+    // 150 rows (tasks of 64, the last one short), 70 inputs, 45 outputs.
+    let (b, t, d_in, d_out) = (3, 50, 70, 45);
+    let mut rng = ql_mesh::Rng::seed_from_u64(43);
+    let mut random = |n: usize| -> Vec<f32> { (0..n).map(|_| (rng.next_f64() * 2.0 - 1.0) as f32).collect() };
+    let (x, weights) = (random(b * t * d_in), random(b * t * d_out));
+    let mut layer = LinearConfig::new(d_in, d_out).init(&device);
+    layer.bias = Some(Param::from_tensor(Tensor::from_data(TensorData::new(random(d_out), [d_out]), &device)));
+    // The value and the gradients of x, W and b of Σ w ⊙ f(x).
+    let run = |f: &dyn Fn(Tensor<3>) -> Tensor<3>| {
+        let input = Tensor::<3>::from_data(TensorData::new(x.clone(), [b, t, d_in]), &device).require_grad();
+        let out = f(input.clone());
+        let grads = (out.clone() * Tensor::from_data(TensorData::new(weights.clone(), [b, t, d_out]), &device)).sum().backward();
+        let bias = layer.bias.as_ref().expect("a bias");
+        let (dw, db) = (layer.weight.val().grad(&grads).map(to_vec), bias.val().grad(&grads).map(to_vec));
+        let dx = to_vec(input.grad(&grads).expect("the input requires its gradient"));
+        (to_vec(out.detach()), dx, dw.expect("the weight's gradient"), db.expect("the bias's gradient"))
+    };
+    let fused = |x| linear(&layer, x);
+    let (y, dx, dw, db) = run(&fused);
+    let (y_ref, dx_ref, dw_ref, db_ref) = run(&|x| linear_reference(&layer, x));
+    for (name, a, r) in [("value", &y, &y_ref), ("dx", &dx, &dx_ref), ("dW", &dw, &dw_ref), ("db", &db, &db_ref)] {
+        assert_eq!(a.len(), r.len(), "linear {name}: lengths");
+        let diff = max_abs_diff(a, r);
+        assert!(diff < 1e-4, "linear {name} differs from burn's by {diff}");
+        assert!(a.iter().any(|v| v.abs() > 1e-1), "linear {name}: values this small test nothing");
+    }
+    // Untracked, on the autodiff and the plain device: the same values.
+    for (layer, dev) in [(layer.clone(), device.clone()), (layer.valid(), device.clone().inner())] {
+        assert_eq!(to_vec(linear(&layer, Tensor::<3>::from_data(TensorData::new(x.clone(), [b, t, d_in]), &dev))), y, "untracked linear");
+    }
+    // One thread or three: bit for bit the same values and gradients.
+    let pool = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+    let (one, three) = (pool(1).install(|| run(&fused)), pool(3).install(|| run(&fused)));
+    assert!(one == three && one == (y, dx, dw, db), "the linear layer depends on the thread count");
 }
 
 #[test]
