@@ -66,6 +66,7 @@
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::tensor::{FloatTensor, IntTensor};
@@ -306,6 +307,16 @@ fn host_data<B: Backend>(tensor: FloatTensor<B>) -> TensorData {
     try_read_sync(B::float_into_data(tensor)).expect("CPU tensors read synchronously").expect("a CPU tensor reads")
 }
 
+/// Registers each parent's gradient, computed on the host, where the parent wants one (a node)
+/// and the gradient was computed.
+fn register_host<B: Backend>(grads: &mut Gradients, device: &B::Device, parents: impl IntoIterator<Item = (Option<NodeId>, Option<Vec<f32>>, Shape)>) {
+    for (node, values, shape) in parents {
+        if let (Some(node), Some(values)) = (node, values) {
+            grads.register::<B>(node, device_tensor::<B>(values, shape, device));
+        }
+    }
+}
+
 fn values(data: &TensorData) -> &[f32] {
     data.as_slice::<f32>().expect("the host kernels run on f32 tensors (checked by their callers)")
 }
@@ -497,11 +508,12 @@ impl<B: Backend> Backward<B, 3> for Sdpa {
         let state = ops.state;
         let (shape_q, shape_kv) = (state.q.shape().clone(), state.k.shape().clone());
         let (dq, dk, dv) = attention_backward(&state, values(&host_data::<B>(grad)));
-        for (node, d, shape) in [(node_q, dq, shape_q), (node_k, dk, shape_kv.clone()), (node_v, dv, shape_kv)] {
-            if let Some(node) = node {
-                grads.register::<B>(node.id, device_tensor::<B>(d, shape, &device));
-            }
-        }
+        let parents = [
+            (node_q.map(|n| n.id), Some(dq), shape_q),
+            (node_k.map(|n| n.id), Some(dk), shape_kv.clone()),
+            (node_v.map(|n| n.id), Some(dv), shape_kv),
+        ];
+        register_host::<B>(grads, &device, parents);
     }
 }
 
@@ -547,15 +559,12 @@ impl<B: Backend> Backward<B, 3> for NormRows {
         let (state, shape, device) = (ops.state, grad.shape(), grad.device());
         let (dx, d_gamma, d_beta) = norm_backward(values(&host_data::<B>(grad)), &state.normed, &state.inv_std, &state.gamma);
         let width = Shape::from([state.gamma.len()]);
-        if let Some(node) = node_x {
-            grads.register::<B>(node.id, device_tensor::<B>(dx, shape, &device));
-        }
-        if let Some(node) = node_gamma {
-            grads.register::<B>(node.id, device_tensor::<B>(d_gamma, width.clone(), &device));
-        }
-        if let Some(node) = node_beta {
-            grads.register::<B>(node.id, device_tensor::<B>(d_beta, width, &device));
-        }
+        let parents = [
+            (node_x.map(|n| n.id), Some(dx), shape),
+            (node_gamma.map(|n| n.id), Some(d_gamma), width.clone()),
+            (node_beta.map(|n| n.id), Some(d_beta), width),
+        ];
+        register_host::<B>(grads, &device, parents);
     }
 }
 
@@ -583,11 +592,12 @@ impl<B: Backend> Backward<B, 3> for Dense {
         let need = [node_x.is_some(), node_w.is_some(), node_b.is_some()];
         let grad = host_data::<B>(grad);
         let [dx, dw, db] = linear_backward(values(&grad), values(&x), values(&weight), k, n, need);
-        for (node, d, shape) in [(node_x, dx, x_shape), (node_w, dw, w_shape), (node_b, db, Shape::from([n]))] {
-            if let (Some(node), Some(d)) = (node, d) {
-                grads.register::<B>(node.id, device_tensor::<B>(d, shape, &device));
-            }
-        }
+        let parents = [
+            (node_x.map(|n| n.id), dx, x_shape),
+            (node_w.map(|n| n.id), dw, w_shape),
+            (node_b.map(|n| n.id), db, Shape::from([n])),
+        ];
+        register_host::<B>(grads, &device, parents);
     }
 }
 
