@@ -26,15 +26,14 @@
 //! get no gradient, as with the composed mask. Its value agrees with [`sdpa_reference`]'s to
 //! rounding (another matrix-product kernel, another `exp`).
 //!
-//! **The linear layer** ([`linear`]): `y = x W + b` as host matrix products over blocks of 64
+//! **The linear layer** ([`linear`]): `y = x W + b` as host matrix products over blocks of 128
 //! rows, backward `dx = dy Wᵀ`, `dW = xᵀ dy` and `db = Σ dy` over the rows. burn's flex
 //! allocates each product's output as a zero-filled byte vector and then copies it into an
 //! aligned buffer, on the calling thread, while the other core waits.
 //!
-//! **The loss** ([`target_nll`]) is `−log softmax(x)[target]` per row, from the fused softmax
-//! `p` and the row maxima: `log Σ exp(x) = max x − log max p`, so the row's `nll = max x −
-//! x[target] − log max p` (`max p ≥ 1/vocabulary`, so the `log` never sees an underflow). It
-//! keeps `p`; backward, `dx = g · (p − onehot(target))`, one pass and a scatter.
+//! **The loss** ([`target_nll`]) is `−log softmax(x)[target]` per row, on the host, parallel
+//! over rows: `nll = log Σ exp(x − max x) + max x − x[target]`, with the softmax `p` of the
+//! same pass kept; backward, `dx = g · (p − onehot(target))`, in place over `p`.
 //!
 //! The extension runs on flex and ndarray, with or without autodiff. On wgpu, whose tensors go
 //! through burn's kernel fusion, and for tensors that are not `f32`, every function here runs
@@ -72,12 +71,11 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::tensor::{FloatTensor, IntTensor};
 use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, TensorMetadata, backend_extension};
 use burn::tensor::activation::log_softmax;
-use burn::tensor::ops::IndexingUpdateOp;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Bool, DType, Device, Int, Shape, Tensor, TensorData, try_read_sync};
 use rayon::prelude::*;
 
-use crate::gemm::{Mat, matmul};
+use crate::gemm::{Mat, matmul, matmul_strided};
 use crate::layers::{LAYER_NORM_EPS, MASKED, softmax_last};
 
 /// The fused operations, on every backend that the public functions here send them to.
@@ -123,9 +121,8 @@ pub trait FusedOps: Backend {
     /// GELU (the exact, `erf` form), element by element: an `f32` host kernel, parallel.
     fn gelu_exact(x: FloatTensor<Self>) -> FloatTensor<Self> {
         let (shape, device) = (x.shape(), x.device());
-        let mut values = host::<Self>(x);
-        map_in_place(&mut values, gelu_value);
-        device_tensor::<Self>(values, shape, &device)
+        let y = par_vec(values(&host_data::<Self>(x)).par_iter().map(|&x| gelu_value(x)));
+        device_tensor::<Self>(y, shape, &device)
     }
 }
 
@@ -149,12 +146,13 @@ struct Heads {
 /// output `O`, each head's rows after the other's.
 #[derive(Clone, Debug)]
 struct AttentionState {
-    q: TensorData,
-    k: TensorData,
-    v: TensorData,
+    q: HostTensor,
+    k: HostTensor,
+    v: HostTensor,
     weights: Vec<f32>,
     output: Vec<f32>,
     heads: Heads,
+    causal: bool,
 }
 
 /// Attention's forward pass on the host, one task per head: `P = softmax(s · q kᵀ)` (masked),
@@ -172,19 +170,44 @@ fn attention_forward<B: Backend>(
     let heads = Heads { pairs: b * h, queries, keys, width };
     let (q, k, v) = (host_data::<B>(q), host_data::<B>(k), host_data::<B>(v));
     let (qs, ks, vs) = (values(&q), values(&k), values(&v));
-    let mut weights = vec![0.0; heads.pairs * queries * keys];
-    let mut output = vec![0.0; heads.pairs * queries * width];
+    let (mut weights, mut output) = (zeros(heads.pairs * queries * keys), zeros(heads.pairs * queries * width));
     let s = scale(width) as f32;
     weights.par_chunks_mut((queries * keys).max(1)).zip(output.par_chunks_mut((queries * width).max(1))).enumerate().for_each(|(pair, (p, o))| {
         let (q, k, v) = head(qs, ks, vs, heads, pair);
-        matmul(s, q, k.t(), p, false);
-        for (i, row) in p.chunks_mut(keys).enumerate() {
-            softmax_row(row, if causal { i + 1 } else { keys });
+        for QueryBlock { start, rows, seen } in query_blocks(queries, keys, causal) {
+            let p = &mut p[start * keys..(start + rows) * keys];
+            matmul_strided(s, q.rows(start, rows), k.rows(0, seen).t(), p, keys, false);
+            for (i, row) in p.chunks_mut(keys).enumerate() {
+                softmax_row(row, if causal { start + i + 1 } else { keys });
+            }
+            let p = Mat::new(p, rows, keys).cols(0, seen);
+            matmul(1.0, p, v.rows(0, seen), &mut o[start * width..(start + rows) * width], false);
         }
-        matmul(1.0, Mat::new(p, queries, keys), v, o, false);
     });
     let out = device_tensor::<B>(output.clone(), shape, &device);
-    (out, AttentionState { q, k, v, weights, output, heads })
+    (out, AttentionState { q, k, v, weights, output, heads, causal })
+}
+
+/// Queries per block of causal attention: block `b` sees the first `(b + 1) ·` this many keys,
+/// so the products skip most of the hidden ones (with 513 queries, 38% of the work).
+const CAUSAL_QUERY_BLOCK: usize = 128;
+
+/// The queries `start..start + rows` of one head, which see its first `seen` keys.
+#[derive(Clone, Copy, Debug)]
+struct QueryBlock {
+    start: usize,
+    rows: usize,
+    seen: usize,
+}
+
+/// A head's queries in blocks: all of them at once without a mask, blocks of
+/// [`CAUSAL_QUERY_BLOCK`] under the causal one.
+fn query_blocks(queries: usize, keys: usize, causal: bool) -> impl Iterator<Item = QueryBlock> {
+    let block = if causal { CAUSAL_QUERY_BLOCK } else { queries.max(1) };
+    (0..queries).step_by(block).map(move |start| {
+        let rows = block.min(queries - start);
+        QueryBlock { start, rows, seen: if causal { start + rows } else { keys } }
+    })
 }
 
 /// Head `pair`'s queries, keys and values.
@@ -248,11 +271,11 @@ pub(crate) fn exp_or_zero(x: f32) -> f32 {
 /// Attention's backward pass on the host, one task per head (see the module docs): `dq`, `dk`
 /// and `dv` for the output's gradient `grad`.
 fn attention_backward(state: &AttentionState, grad: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let AttentionState { heads, .. } = *state;
+    let AttentionState { heads, causal, .. } = *state;
     let Heads { pairs, queries, keys, width } = heads;
     let (qs, ks, vs) = (values(&state.q), values(&state.k), values(&state.v));
     let s = scale(width) as f32;
-    let (mut dq, mut dk, mut dv) = (vec![0.0; pairs * queries * width], vec![0.0; pairs * keys * width], vec![0.0; pairs * keys * width]);
+    let (mut dq, mut dk, mut dv) = (zeros(pairs * queries * width), zeros(pairs * keys * width), zeros(pairs * keys * width));
     let tasks = dq.par_chunks_mut((queries * width).max(1)).zip(dk.par_chunks_mut((keys * width).max(1))).zip(dv.par_chunks_mut((keys * width).max(1)));
     tasks.enumerate().for_each(|(pair, ((dq, dk), dv))| {
         let (q, k, v) = head(qs, ks, vs, heads, pair);
@@ -261,18 +284,24 @@ fn attention_backward(state: &AttentionState, grad: &[f32]) -> (Vec<f32>, Vec<f3
         let rows = pair * queries * width..(pair + 1) * queries * width;
         let (g_values, o_values) = (&grad[rows.clone()], &state.output[rows]);
         let g = Mat::new(g_values, queries, width);
-        matmul(1.0, p.t(), g, dv, false);
-        // dS = P ⊙ (dO vᵀ − rowsum(dO ⊙ O)), row by row in place.
+        // Keys a block does not see get nothing from it; dv and dk add up the blocks in order.
         let mut d_scores = vec![0.0; queries * keys];
-        matmul(1.0, g, v.t(), &mut d_scores, false);
-        let rows = d_scores.chunks_mut(keys).zip(p_values.chunks(keys)).zip(g_values.chunks(width).zip(o_values.chunks(width)));
-        for ((ds, p), (g, o)) in rows {
-            let d: f32 = g.iter().zip(o).map(|(g, o)| g * o).sum();
-            ds.iter_mut().zip(p).for_each(|(ds, &p)| *ds = p * (*ds - d));
+        for QueryBlock { start, rows, seen } in query_blocks(queries, keys, causal) {
+            let (p, g) = (p.rows(start, rows).cols(0, seen), g.rows(start, rows));
+            matmul(1.0, p.t(), g, &mut dv[..seen * width], start > 0);
+            // dS = P ⊙ (dO vᵀ − rowsum(dO ⊙ O)), row by row in place.
+            let ds_values = &mut d_scores[start * keys..(start + rows) * keys];
+            matmul_strided(1.0, g, v.rows(0, seen).t(), ds_values, keys, false);
+            let block = start * width..(start + rows) * width;
+            let rows_of = ds_values.chunks_mut(keys).zip(p_values[start * keys..].chunks(keys));
+            for ((ds, p), (g, o)) in rows_of.zip(g_values[block.clone()].chunks(width).zip(o_values[block].chunks(width))) {
+                let d: f32 = g.iter().zip(o).map(|(g, o)| g * o).sum();
+                ds[..seen].iter_mut().zip(p).for_each(|(ds, &p)| *ds = p * (*ds - d));
+            }
+            let ds = Mat::new(ds_values, rows, keys).cols(0, seen);
+            matmul(s, ds, k.rows(0, seen), &mut dq[start * width..(start + rows) * width], false);
+            matmul(s, ds.t(), q.rows(start, rows), &mut dk[..seen * width], start > 0);
         }
-        let ds = Mat::new(&d_scores, queries, keys);
-        matmul(s, ds, k, dq, false);
-        matmul(s, ds.t(), q, dk, false);
     });
     (dq, dk, dv)
 }
@@ -281,12 +310,44 @@ fn scale(head_dim: usize) -> f64 {
     1.0 / (head_dim as f64).sqrt()
 }
 
-/// The loss's forward pass on a backend without autodiff: the per-row loss and the softmax.
-fn nll_forward<B: Backend>(logits: FloatTensor<B>, targets: IntTensor<B>) -> (FloatTensor<B>, FloatTensor<B>) {
-    let last = logits.shape().num_dims() - 1;
-    let p = B::softmax(logits.clone(), last);
-    let log_sum_exp = B::float_sub(B::float_max_dim(logits.clone(), last), B::float_log(B::float_max_dim(p.clone(), last)));
-    (B::float_sub(log_sum_exp, B::float_gather(last, logits, targets)), p)
+/// The loss's forward pass on the host: the per-row loss `[.., 1]` and what its backward pass
+/// needs (the softmax and the targets).
+fn nll_forward<B: Backend>(logits: FloatTensor<B>, targets: IntTensor<B>) -> (FloatTensor<B>, NllState) {
+    let (mut shape, device) = (logits.shape(), logits.device());
+    let vocab = shape[shape.num_dims() - 1];
+    let logits = host_data::<B>(logits);
+    let targets: Vec<i64> = try_read_sync(B::int_into_data(targets)).expect("CPU tensors read synchronously").expect("a CPU tensor reads").iter::<i64>().collect();
+    let (nll, softmax) = nll_rows(values(&logits), &targets, vocab);
+    *shape.as_mut_slice().last_mut().expect("logits have an axis") = 1;
+    (device_tensor::<B>(nll, shape, &device), NllState { softmax, targets, vocab })
+}
+
+/// What the loss's backward pass keeps, on the host: each row's softmax and target.
+#[derive(Clone, Debug)]
+struct NllState {
+    softmax: Vec<f32>,
+    targets: Vec<i64>,
+    vocab: usize,
+}
+
+/// Per `vocab`-wide row of `logits`: `p = softmax(x)` and `nll = log Σ exp(x − max x) + max x −
+/// x[target]`. The exponentials and sums run as in [`softmax_row`].
+fn nll_rows(logits: &[f32], targets: &[i64], vocab: usize) -> (Vec<f32>, Vec<f32>) {
+    assert_eq!(logits.len(), targets.len() * vocab, "one target per row of logits");
+    let (mut nll, mut softmax) = (vec![0.0; targets.len()], zeros(logits.len()));
+    let tasks = nll.par_chunks_mut(ROWS_PER_TASK).zip(softmax.par_chunks_mut(ROWS_PER_TASK * vocab)).zip(logits.par_chunks(ROWS_PER_TASK * vocab));
+    tasks.zip(targets.par_chunks(ROWS_PER_TASK)).for_each(|(((nll, p), x), targets)| {
+        for (((nll, p), x), &target) in nll.iter_mut().zip(p.chunks_mut(vocab)).zip(x.chunks(vocab)).zip(targets) {
+            let target = usize::try_from(target).ok().filter(|&t| t < vocab).unwrap_or_else(|| panic!("target {target} outside a vocabulary of {vocab}"));
+            let max = lanes(x, f32::NEG_INFINITY, f32::max).into_iter().fold(f32::NEG_INFINITY, f32::max);
+            p.iter_mut().zip(x).for_each(|(p, &x)| *p = exp_or_zero(x - max));
+            let sum = lanes(p, 0.0, |a, b| a + b).iter().sum::<f32>();
+            let inv = 1.0 / sum;
+            p.iter_mut().for_each(|p| *p *= inv);
+            *nll = sum.ln() + max - x[target];
+        }
+    });
+    (nll, softmax)
 }
 
 /// Rows per parallel task of the row-wise host kernels, and elements per task of the
@@ -295,16 +356,71 @@ fn nll_forward<B: Backend>(logits: FloatTensor<B>, targets: IntTensor<B>) -> (Fl
 const ROWS_PER_TASK: usize = 16;
 const ELEMENTS_PER_TASK: usize = 1 << 14;
 
-/// A CPU tensor's values, row-major (moved out without a copy where the tensor is contiguous
-/// and not shared).
+/// A CPU tensor's values, row-major, copied into a vector the caller owns (in parallel; moved
+/// out without a copy where burn's tensor is unshared and its buffer is a `Vec<f32>`'s).
 fn host<B: Backend>(tensor: FloatTensor<B>) -> Vec<f32> {
-    host_data::<B>(tensor).try_into_vec::<f32>().expect("the host kernels run on f32 tensors (checked by their callers)")
+    match host_data::<B>(tensor) {
+        HostTensor::Data(data) => data.try_into_vec::<f32>().expect("the host kernels run on f32 tensors (checked by their callers)"),
+        #[cfg(feature = "flex")]
+        flex @ HostTensor::Flex(_) => par_vec(flex.values().par_iter().copied()),
+    }
 }
 
-/// A CPU tensor's values, row-major, as burn hands them over (without a copy where the tensor
-/// is contiguous and not shared); [`values`] reads them in place.
-fn host_data<B: Backend>(tensor: FloatTensor<B>) -> TensorData {
-    try_read_sync(B::float_into_data(tensor)).expect("CPU tensors read synchronously").expect("a CPU tensor reads")
+/// A CPU tensor's values on the host, row-major, read in place: a flex tensor whose values lie
+/// contiguous in its buffer is kept as it is (its buffer shared, not copied, even where other
+/// tensors hold it too); other tensors are moved out of burn, without a copy where they are
+/// contiguous and not shared.
+#[derive(Clone, Debug)]
+enum HostTensor {
+    Data(TensorData),
+    #[cfg(feature = "flex")]
+    Flex(burn_flex::FlexTensor),
+}
+
+impl HostTensor {
+    fn values(&self) -> &[f32] {
+        const F32: &str = "the host kernels run on f32 tensors (checked by their callers)";
+        match self {
+            HostTensor::Data(data) => data.as_slice::<f32>().expect(F32),
+            #[cfg(feature = "flex")]
+            HostTensor::Flex(tensor) => tensor.as_slice::<f32>().expect(F32),
+        }
+    }
+
+    fn shape(&self) -> Shape {
+        match self {
+            HostTensor::Data(data) => data.shape().clone(),
+            #[cfg(feature = "flex")]
+            HostTensor::Flex(tensor) => tensor.shape(),
+        }
+    }
+}
+
+/// `tensor` on the host, as [`HostTensor`] says.
+fn host_data<B: Backend>(tensor: FloatTensor<B>) -> HostTensor {
+    #[cfg(feature = "flex")]
+    let tensor = {
+        let any: Box<dyn std::any::Any> = Box::new(tensor);
+        match any.downcast::<burn_flex::FlexTensor>() {
+            Ok(flex) if flex.dtype() == DType::F32 && flex.as_slice::<f32>().is_some() => return HostTensor::Flex(*flex),
+            Ok(flex) => *(flex as Box<dyn std::any::Any>).downcast::<FloatTensor<B>>().expect("the same tensor"),
+            Err(other) => *other.downcast::<FloatTensor<B>>().expect("the same tensor"),
+        }
+    };
+    HostTensor::Data(try_read_sync(B::float_into_data(tensor)).expect("CPU tensors read synchronously").expect("a CPU tensor reads"))
+}
+
+/// The values of `values`, collected into a new vector in parallel (a large `vec![0.0; n]` is
+/// zeroed, and a copy made, on the calling thread while the other core waits).
+fn par_vec(values: impl IndexedParallelIterator<Item = f32>) -> Vec<f32> {
+    let mut out = Vec::with_capacity(values.len());
+    out.par_extend(values.with_min_len(ELEMENTS_PER_TASK));
+    out
+}
+
+/// `n` zeros, written in parallel.
+fn zeros(n: usize) -> Vec<f32> {
+    par_vec(rayon::iter::repeat_n(0.0, n))
 }
 
 /// Registers each parent's gradient, computed on the host, where the parent wants one (a node)
@@ -317,8 +433,8 @@ fn register_host<B: Backend>(grads: &mut Gradients, device: &B::Device, parents:
     }
 }
 
-fn values(data: &TensorData) -> &[f32] {
-    data.as_slice::<f32>().expect("the host kernels run on f32 tensors (checked by their callers)")
+fn values(data: &HostTensor) -> &[f32] {
+    data.values()
 }
 
 fn device_tensor<B: Backend>(values: Vec<f32>, shape: Shape, device: &B::Device) -> FloatTensor<B> {
@@ -330,7 +446,7 @@ fn device_tensor<B: Backend>(values: Vec<f32>, shape: Shape, device: &B::Device)
 /// Returns `y`, `x̂` and each row's `r`.
 fn norm_forward(x: &[f32], gamma: &[f32], beta: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let d = gamma.len();
-    let (mut y, mut normed, mut inv_std) = (vec![0.0; x.len()], vec![0.0; x.len()], vec![0.0; x.len() / d]);
+    let (mut y, mut normed, mut inv_std) = (zeros(x.len()), zeros(x.len()), vec![0.0; x.len() / d]);
     let chunk = ROWS_PER_TASK * d;
     y.par_chunks_mut(chunk).zip(normed.par_chunks_mut(chunk)).zip(inv_std.par_chunks_mut(ROWS_PER_TASK)).zip(x.par_chunks(chunk)).for_each(
         |(((y, normed), inv_std), x)| {
@@ -362,7 +478,7 @@ pub(crate) fn norm_row(x: &[f32], gamma: &[f32], beta: Option<&[f32]>, y: &mut [
 /// `dx = r · (g − mean(g) − x̂ · mean(g ⊙ x̂))` per row, `dγ = Σ dy ⊙ x̂` and `dβ = Σ dy` over rows.
 fn norm_backward(dy: &[f32], normed: &[f32], inv_std: &[f32], gamma: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let d = gamma.len();
-    let mut dx = vec![0.0; dy.len()];
+    let mut dx = zeros(dy.len());
     let chunk = ROWS_PER_TASK * d;
     let partials: Vec<(Vec<f32>, Vec<f32>)> = dx
         .par_chunks_mut(chunk)
@@ -428,7 +544,7 @@ fn rotated<B: Backend>(x: FloatTensor<B>, cos: &[f32], sin: &[f32], inverse: boo
 }
 
 /// Rows per parallel task of the linear layer's host products.
-const PRODUCT_ROWS_PER_TASK: usize = 64;
+const PRODUCT_ROWS_PER_TASK: usize = 128;
 
 /// `shape` with its last axis `n` long.
 fn with_last(mut shape: Shape, n: usize) -> Shape {
@@ -441,7 +557,7 @@ fn with_last(mut shape: Shape, n: usize) -> Shape {
 fn linear_forward(x: &[f32], w: &[f32], b: &[f32], k: usize, n: usize) -> Vec<f32> {
     let m = x.len() / k.max(1);
     let (x, w) = (Mat::new(x, m, k), Mat::new(w, k, n));
-    let mut y = vec![0.0; m * n];
+    let mut y = zeros(m * n);
     y.par_chunks_mut(PRODUCT_ROWS_PER_TASK * n.max(1)).enumerate().for_each(|(task, y)| {
         y.chunks_mut(n).for_each(|row| row.copy_from_slice(b));
         matmul(1.0, x.rows(task * PRODUCT_ROWS_PER_TASK, y.len() / n), w, y, true);
@@ -457,7 +573,7 @@ fn linear_backward(g: &[f32], x: &[f32], w: &[f32], k: usize, n: usize, need: [b
     let (g_rows, x, w) = (Mat::new(g, m, n), Mat::new(x, m, k), Mat::new(w, k, n));
     // Row blocks of a product `a b` into a new `rows × cols` buffer.
     let product = |a: Mat, b: Mat, cols: usize| {
-        let mut c = vec![0.0; a.shape().0 * cols];
+        let mut c = zeros(a.shape().0 * cols);
         c.par_chunks_mut(PRODUCT_ROWS_PER_TASK * cols.max(1)).enumerate().for_each(|(task, c)| {
             matmul(1.0, a.rows(task * PRODUCT_ROWS_PER_TASK, c.len() / cols), b, c, false);
         });
@@ -490,10 +606,6 @@ fn gelu_slope(x: f32) -> f32 {
     0.5 * (1.0 + libm::erff(x / std::f32::consts::SQRT_2)) + x * inv_sqrt_2pi * exp_or_zero(-0.5 * x * x)
 }
 
-fn map_in_place(values: &mut [f32], f: impl Fn(f32) -> f32 + Sync) {
-    values.par_chunks_mut(ELEMENTS_PER_TASK).for_each(|chunk| chunk.iter_mut().for_each(|v| *v = f(*v)));
-}
-
 /// The backward pass of [`FusedOps::sdpa`] under autodiff.
 #[derive(Debug)]
 struct Sdpa;
@@ -506,7 +618,7 @@ impl<B: Backend> Backward<B, 3> for Sdpa {
         let grad = grads.consume::<B>(&ops.node);
         let device = grad.device();
         let state = ops.state;
-        let (shape_q, shape_kv) = (state.q.shape().clone(), state.k.shape().clone());
+        let (shape_q, shape_kv) = (state.q.shape(), state.k.shape());
         let (dq, dk, dv) = attention_backward(&state, values(&host_data::<B>(grad)));
         let parents = [
             (node_q.map(|n| n.id), Some(dq), shape_q),
@@ -522,18 +634,25 @@ impl<B: Backend> Backward<B, 3> for Sdpa {
 struct TargetNll;
 
 impl<B: Backend> Backward<B, 1> for TargetNll {
-    /// The softmax and the targets.
-    type State = (FloatTensor<B>, IntTensor<B>);
+    type State = NllState;
 
+    /// `dx = g · (p − onehot(target))` per row, in place over the kept softmax.
     fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
         let [node] = ops.parents;
         let grad = grads.consume::<B>(&ops.node);
         let Some(node) = node else { return };
-        let (p, targets) = ops.state;
-        let last = p.shape().num_dims() - 1;
-        let d_logits = B::float_mul(p, grad.clone());
-        let d_logits = B::float_scatter(last, d_logits, targets, B::float_neg(grad), IndexingUpdateOp::Add);
-        grads.register::<B>(node.id, d_logits);
+        let (mut shape, device) = (grad.shape(), grad.device());
+        let grad = host_data::<B>(grad);
+        let NllState { mut softmax, targets, vocab } = ops.state;
+        let tasks = softmax.par_chunks_mut(ROWS_PER_TASK * vocab).zip(values(&grad).par_chunks(ROWS_PER_TASK)).zip(targets.par_chunks(ROWS_PER_TASK));
+        tasks.for_each(|((p, g), targets)| {
+            for ((p, &g), &target) in p.chunks_mut(vocab).zip(g).zip(targets) {
+                p.iter_mut().for_each(|p| *p *= g);
+                p[target as usize] -= g;
+            }
+        });
+        *shape.as_mut_slice().last_mut().expect("the loss has an axis") = vocab;
+        grads.register::<B>(node.id, device_tensor::<B>(softmax, shape, &device));
     }
 }
 
@@ -575,8 +694,8 @@ struct Dense;
 /// What the linear layer's backward pass keeps, on the host: the input and the weight.
 #[derive(Clone, Debug)]
 struct DenseState {
-    x: TensorData,
-    weight: TensorData,
+    x: HostTensor,
+    weight: HostTensor,
 }
 
 impl<B: Backend> Backward<B, 3> for Dense {
@@ -587,7 +706,7 @@ impl<B: Backend> Backward<B, 3> for Dense {
         let grad = grads.consume::<B>(&ops.node);
         let device = grad.device();
         let DenseState { x, weight } = ops.state;
-        let (x_shape, w_shape) = (x.shape().clone(), weight.shape().clone());
+        let (x_shape, w_shape) = (x.shape(), weight.shape());
         let [k, n] = [w_shape[0], w_shape[1]];
         let need = [node_x.is_some(), node_w.is_some(), node_b.is_some()];
         let grad = host_data::<B>(grad);
@@ -618,22 +737,20 @@ impl<B: Backend> Backward<B, 1> for Rotate {
     }
 }
 
-/// The backward pass of [`FusedOps::gelu_exact`] under autodiff; it keeps the input on the host.
+/// The backward pass of [`FusedOps::gelu_exact`] under autodiff; it keeps the input.
 #[derive(Debug)]
 struct GeluExact;
 
 impl<B: Backend> Backward<B, 1> for GeluExact {
-    type State = Vec<f32>;
+    type State = HostTensor;
 
     fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
         let [node] = ops.parents;
         let grad = grads.consume::<B>(&ops.node);
         let Some(node) = node else { return };
         let (shape, device) = (grad.shape(), grad.device());
-        let mut d_x = host::<B>(grad);
-        d_x.par_chunks_mut(ELEMENTS_PER_TASK).zip(ops.state.par_chunks(ELEMENTS_PER_TASK)).for_each(|(g, x)| {
-            g.iter_mut().zip(x).for_each(|(g, &x)| *g *= gelu_slope(x));
-        });
+        let grad = host_data::<B>(grad);
+        let d_x = par_vec(values(&grad).par_iter().zip(values(&ops.state)).map(|(&g, &x)| g * gelu_slope(x)));
         grads.register::<B>(node.id, device_tensor::<B>(d_x, shape, &device));
     }
 }
@@ -654,8 +771,8 @@ impl<B: Backend + FusedOps, C: CheckpointStrategy> FusedOps for Autodiff<B, C> {
     fn target_nll(logits: FloatTensor<Self>, targets: IntTensor<Self>) -> FloatTensor<Self> {
         match TargetNll.prepare::<C>([logits.node()]).compute_bound().stateful() {
             OpsKind::Tracked(prep) => {
-                let (nll, p) = nll_forward::<B>(logits.into_primitive(), targets.clone());
-                prep.finish((p, targets), nll)
+                let (nll, state) = nll_forward::<B>(logits.into_primitive(), targets);
+                prep.finish(state, nll)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::target_nll(logits.into_primitive(), targets)),
         }
@@ -706,9 +823,8 @@ impl<B: Backend + FusedOps, C: CheckpointStrategy> FusedOps for Autodiff<B, C> {
             OpsKind::Tracked(prep) => {
                 let x = x.into_primitive();
                 let (shape, device) = (x.shape(), x.device());
-                let input = host::<B>(x);
-                let mut y = input.clone();
-                map_in_place(&mut y, gelu_value);
+                let input = host_data::<B>(x);
+                let y = par_vec(values(&input).par_iter().map(|&x| gelu_value(x)));
                 prep.finish(input, device_tensor::<B>(y, shape, &device))
             }
             OpsKind::UnTracked(prep) => prep.finish(B::gelu_exact(x.into_primitive())),
@@ -758,7 +874,7 @@ pub fn sdpa_reference(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, causal: bool) ->
 /// `[batch, tokens, vocab]` logits and `[batch, tokens, 1]` targets: the fused operation where
 /// the backend has it, else [`target_nll_reference`].
 pub fn target_nll(logits: Tensor<3>, targets: Tensor<3, Int>) -> Tensor<3> {
-    if !has_fused_ops(&logits.device()) {
+    if !host_kernels_take(&logits.device(), &[logits.dtype()]) {
         return target_nll_reference(logits, targets);
     }
     Tensor::from_dispatch(<Dispatch as FusedOps>::target_nll(logits.into_dispatch(), targets.into_dispatch()))

@@ -35,6 +35,11 @@ impl<'a> Mat<'a> {
         Self(self.0.subrows(start, n))
     }
 
+    /// Columns `start..start + n`.
+    pub(crate) fn cols(self, start: usize, n: usize) -> Self {
+        Self(self.0.subcols(start, n))
+    }
+
     /// Rows and columns.
     pub(crate) fn shape(&self) -> (usize, usize) {
         (self.0.nrows(), self.0.ncols())
@@ -44,14 +49,25 @@ impl<'a> Mat<'a> {
 /// `c = alpha · a b`, or `c += alpha · a b` with `accumulate`, on the calling thread; `c` is
 /// row-major, `a`'s rows by `b`'s columns.
 pub(crate) fn matmul(alpha: f32, a: Mat, b: Mat, c: &mut [f32], accumulate: bool) {
+    let (m, n) = (a.shape().0, b.shape().1);
+    assert_eq!(c.len(), m * n, "the {m}x{n} product needs {} values", m * n);
+    matmul_strided(alpha, a, b, c, n, accumulate);
+}
+
+/// [`matmul`] into the leading columns of a wider row-major matrix: row `i` of the product
+/// goes to `c[i * row_stride..]`, and the values between the rows are left as they are.
+pub(crate) fn matmul_strided(alpha: f32, a: Mat, b: Mat, c: &mut [f32], row_stride: usize, accumulate: bool) {
     let ((m, k), (k_b, n)) = (a.shape(), b.shape());
     assert_eq!(k, k_b, "a {m}x{k} matrix times a {k_b}x{n} one");
-    assert_eq!(c.len(), m * n, "the {m}x{n} product needs {} values", m * n);
     if m == 0 || n == 0 {
         return;
     }
+    assert!(n <= row_stride && c.len() >= (m - 1) * row_stride + n, "a {m}x{n} product does not fit rows {row_stride} apart in {} values", c.len());
     let accum = if accumulate { Accum::Add } else { Accum::Replace };
-    faer::linalg::matmul::matmul(MatMut::from_row_major_slice_mut(c, m, n), accum, a.0, b.0, alpha, Par::Seq);
+    // The transpose of a column-major view: faer 0.24.4's `from_row_major_slice_with_stride_mut`
+    // builds a column-major view (unit row stride), and checks its bounds as if it did not.
+    let c = MatMut::from_column_major_slice_with_stride_mut(&mut c[..(m - 1) * row_stride + n], n, m, row_stride).transpose_mut();
+    faer::linalg::matmul::matmul(c, accum, a.0, b.0, alpha, Par::Seq);
 }
 
 /// [`matmul`]'s naive reference: each element summed in `f64`, in index order.
@@ -95,6 +111,17 @@ mod tests {
                 let diff = twice.iter().zip(&c).map(|(x, y)| (x - 2.0 * y).abs()).fold(0.0, f32::max);
                 assert!(diff < 1e-5 * (k as f32).max(1.0), "{m}x{k}x{n}: accumulating is off by {diff}");
             }
+        }
+        // A block of columns into a wider matrix leaves the other columns alone.
+        let (a_values, b_values) = (random(6 * 20), random(20 * 9));
+        let (a, b) = (Mat::new(&a_values, 6, 20).cols(2, 15), Mat::new(&b_values, 20, 9).rows(2, 15).cols(0, 5));
+        let expected = matmul_reference(2.0, a, b);
+        let mut wide = vec![f32::NAN; 6 * 8];
+        matmul_strided(2.0, a, b, &mut wide, 8, false);
+        for (row, expected) in wide.chunks(8).zip(expected.chunks(5)) {
+            let diff = row[..5].iter().zip(expected).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+            assert!(diff < 1e-4, "a strided product is off by {diff}");
+            assert!(row[5..].iter().all(|x| x.is_nan()), "a strided product wrote outside its columns");
         }
         // Products run as parallel tasks give the same bits on one thread and on three.
         let (a_values, b_values) = (random(16 * 96 * 40), random(40 * 24));

@@ -171,7 +171,9 @@ impl Hourglass {
         for (block, ctx) in self.post.iter().zip(&context.post) {
             x = block.forward(x, ctx.as_ref(), Some(&rope), true);
         }
-        linear(&self.head, layer_norm(&self.norm, x)).narrow(1, 0, t)
+        // The padding goes before the head: its backward pass then fills a `[b, padded, d]`
+        // gradient, not one as wide as the vocabulary.
+        linear(&self.head, layer_norm(&self.norm, x.narrow(1, 0, t)))
     }
 
     /// A fresh decoding state for a batch of `batch` sequences.

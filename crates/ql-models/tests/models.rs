@@ -473,10 +473,11 @@ fn fused_attention_matches_the_composed_reference() {
         let data: Vec<f32> = (0..n).map(|_| (rng.next_f64() * 4.0 - 2.0) as f32).collect();
         TensorData::new(data, shape)
     };
-    // Causal self-attention and cross-attention with more keys than queries, both with enough
-    // query rows for the host path (`HOST_MIN_ROWS`), and one query (burn's path).
+    // Causal self-attention (in one block of queries, and in three, the last one short) and
+    // cross-attention with more keys than queries, all with enough query rows for the host
+    // path (`HOST_MIN_ROWS`), and one query (burn's path).
     assert!(2 * 3 * 22 >= ql_models::fused::HOST_MIN_ROWS);
-    for (tq, tk, causal) in [(24, 24, true), (22, 31, false), (1, 5, false)] {
+    for (tq, tk, causal) in [(24, 24, true), (300, 300, true), (22, 31, false), (1, 5, false)] {
         let (q, k, v) = (random([2, 3, tq, 8]), random([2, 3, tk, 8]), random([2, 3, tk, 8]));
         let w = random([2, 3, tq, 8]);
         let run = |f: &dyn Fn(Tensor<4>, Tensor<4>, Tensor<4>) -> Tensor<4>| {
@@ -518,7 +519,8 @@ fn fused_attention_matches_the_composed_reference() {
 fn fused_loss_matches_log_softmax() {
     use ql_models::fused::{target_nll, target_nll_reference};
     let device = device().autodiff();
-    let (b, t, v) = (2, 5, 11);
+    // 40 rows: several tasks of the host kernel.
+    let (b, t, v) = (2, 20, 11);
     let mut rng = ql_mesh::Rng::seed_from_u64(29);
     // Spread logits, one row far apart (where a softmax underflows), and a row of ties.
     let mut logits: Vec<f32> = (0..b * t * v).map(|_| (rng.next_f64() * 10.0 - 5.0) as f32).collect();
