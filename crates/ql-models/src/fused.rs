@@ -54,8 +54,9 @@
 //! so the results are the same on any number of threads; the tests of attention and of the
 //! linear layer, and the test
 //! `fused_norm_and_gelu_match_burn_and_do_not_depend_on_the_thread_count` and its rotation
-//! counterpart run them on one and on three. Tensors are moved to the host and back without a
-//! copy where flex holds them contiguous and unshared.
+//! counterpart run them on one and on three. The kernels read a contiguous flex tensor in place,
+//! even where other tensors share its buffer (`HostTensor`), and hand their results back to
+//! burn without a copy.
 //!
 //! [`softmax_last`]: crate::layers::softmax_last
 

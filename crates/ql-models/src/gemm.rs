@@ -65,7 +65,8 @@ pub(crate) fn matmul_strided(alpha: f32, a: Mat, b: Mat, c: &mut [f32], row_stri
     assert!(n <= row_stride && c.len() >= (m - 1) * row_stride + n, "a {m}x{n} product does not fit rows {row_stride} apart in {} values", c.len());
     let accum = if accumulate { Accum::Add } else { Accum::Replace };
     // The transpose of a column-major view: faer 0.24.4's `from_row_major_slice_with_stride_mut`
-    // builds a column-major view (unit row stride), and checks its bounds as if it did not.
+    // builds a column-major view (unit row stride), and checks its bounds as if it did not
+    // (faer-rs pull request 267, open).
     let c = MatMut::from_column_major_slice_with_stride_mut(&mut c[..(m - 1) * row_stride + n], n, m, row_stride).transpose_mut();
     faer::linalg::matmul::matmul(c, accum, a.0, b.0, alpha, Par::Seq);
 }
