@@ -355,7 +355,7 @@ fn nll_rows(logits: &[f32], targets: &[i64], vocab: usize) -> (Vec<f32>, Vec<f32
 /// element-wise ones. Fixed, so the partial sums, and with them every result, are the same on
 /// any number of threads.
 const ROWS_PER_TASK: usize = 16;
-const ELEMENTS_PER_TASK: usize = 1 << 14;
+pub(crate) const ELEMENTS_PER_TASK: usize = 1 << 14;
 
 /// A CPU tensor's values, row-major, copied into a vector the caller owns (in parallel; moved
 /// out without a copy where burn's tensor is unshared and its buffer is a `Vec<f32>`'s).
@@ -894,7 +894,7 @@ pub const HOST_MIN_ROWS: usize = 128;
 
 /// Whether the host kernels take tensors of these dtypes on `device`: one with [`FusedOps`],
 /// and `f32` values only.
-fn host_kernels_take(device: &Device, dtypes: &[DType]) -> bool {
+pub(crate) fn host_kernels_take(device: &Device, dtypes: &[DType]) -> bool {
     has_fused_ops(device) && dtypes.iter().all(|&d| d == DType::F32)
 }
 

@@ -43,6 +43,7 @@ pub mod host;
 pub mod hourglass;
 pub mod layers;
 pub mod link;
+pub mod optim;
 pub mod pipeline;
 pub mod sample;
 pub mod schedule;

@@ -12,7 +12,7 @@ use std::time::Instant;
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::optim::grad_clipping::GradientClippingConfig;
 use burn::optim::ModuleOptimizer;
 use burn::tensor::{Device, Int, Tensor, TensorData};
@@ -23,6 +23,7 @@ use ql_token::Vocab;
 use crate::checkpoint::{self, CheckpointMeta, ModelKind, StepRecord, TokenizerMode, record_error};
 use crate::data::{AnchorExample, LinkExample, TokenBatch};
 use crate::fused::target_nll;
+use crate::optim::HostAdamW;
 use crate::{AnchorModel, AnchorModelConfig, LinkModel, LinkModelConfig, LrSchedule, ModelError, TripletSchedule, triplet};
 
 /// Configuration of a training run.
@@ -63,13 +64,11 @@ pub struct TrainConfig {
 }
 
 impl TrainConfig {
+    /// AdamW with its update on the host ([`HostAdamW`]) and per-parameter gradient-norm
+    /// clipping.
     fn optimizer(&self) -> ModuleOptimizer {
-        AdamWConfig::new()
-            .with_beta_1(self.beta_1)
-            .with_beta_2(self.beta_2)
-            .with_weight_decay(self.weight_decay)
-            .with_grad_clipping(Some(GradientClippingConfig::Norm(self.grad_clip)))
-            .init()
+        ModuleOptimizer::from(HostAdamW::new(self.beta_1, self.beta_2, self.weight_decay))
+            .with_grad_clipping(GradientClippingConfig::Norm(self.grad_clip).init())
     }
 }
 

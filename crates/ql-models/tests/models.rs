@@ -516,6 +516,38 @@ fn fused_attention_matches_the_composed_reference() {
 }
 
 #[test]
+fn host_adamw_matches_burns_adamw_step_by_step() {
+    use burn::optim::Optimizer;
+    use ql_models::optim::HostAdamW;
+    let device = device();
+    let mut rng = ql_mesh::Rng::seed_from_u64(31);
+    let mut random = |n: usize, scale: f64| (0..n).map(|_| ((rng.next_f64() * 2.0 - 1.0) * scale) as f32).collect::<Vec<f32>>();
+    // 40,000 values: several tasks of the host pass.
+    let shape = [200, 200];
+    let optim = HostAdamW::new(0.9, 0.95, 1e-2);
+    let weights = TensorData::new(random(40_000, 1.0), shape);
+    let grads: Vec<TensorData> = (0..5).map(|_| TensorData::new(random(40_000, 0.1), shape)).collect();
+    let run = |host: bool| {
+        let mut w = Tensor::<2>::from_data(weights.clone(), &device);
+        let mut state = None;
+        for (step, g) in grads.iter().enumerate() {
+            let g = Tensor::<2>::from_data(g.clone(), &device);
+            let lr = 1e-2 * (step + 1) as f64;
+            (w, state) = if host { optim.step(lr, w, g, state) } else { optim.reference().step(lr, w, g, state) };
+        }
+        let state = state.expect("AdamW keeps its moments");
+        (to_vec(w), to_vec(state.momentum.moment_1), to_vec(state.momentum.moment_2), state.momentum.time)
+    };
+    let (w, m1, m2, time) = run(true);
+    let (w_ref, m1_ref, m2_ref, time_ref) = run(false);
+    assert_eq!(time, time_ref);
+    for (name, a, b) in [("weights", &w, &w_ref), ("first moment", &m1, &m1_ref), ("second moment", &m2, &m2_ref)] {
+        assert!(max_abs_diff(a, b) < 1e-6, "{name}: the host update differs from burn's by {}", max_abs_diff(a, b));
+    }
+    assert!(max_abs_diff(&w, &weights.clone().try_into_vec::<f32>().expect("f32 data")) > 1e-3, "five steps that move nothing test nothing");
+}
+
+#[test]
 fn fused_loss_matches_log_softmax() {
     use ql_models::fused::{target_nll, target_nll_reference};
     let device = device().autodiff();
