@@ -220,14 +220,17 @@ fn head<'a>(q: &'a [f32], k: &'a [f32], v: &'a [f32], heads: Heads, pair: usize)
 
 /// A row of scores turned into softmax weights over its first `visible` entries; the rest
 /// (the causal mask's hidden keys) get weight 0. The maximum and the sum run over eight lanes
-/// combined in a fixed order, so that the loops vectorise.
-fn softmax_row(row: &mut [f32], visible: usize) {
+/// combined in a fixed order, so that the loops vectorise. Returns the visible entries' maximum
+/// and `Σ exp(x − max)` (the loss's log-sum-exp).
+fn softmax_row(row: &mut [f32], visible: usize) -> (f32, f32) {
     let (seen, hidden) = row.split_at_mut(visible);
     let max = lanes(seen, f32::NEG_INFINITY, f32::max).into_iter().fold(f32::NEG_INFINITY, f32::max);
     seen.iter_mut().for_each(|x| *x = exp_or_zero(*x - max));
-    let inv = 1.0 / lanes(seen, 0.0, |a, b| a + b).iter().sum::<f32>();
+    let sum = lanes(seen, 0.0, |a, b| a + b).iter().sum::<f32>();
+    let inv = 1.0 / sum;
     seen.iter_mut().for_each(|x| *x *= inv);
     hidden.fill(0.0);
+    (max, sum)
 }
 
 /// `values` folded into eight lanes: lane `i` takes the elements at `i`, `i + 8`, … in order.
@@ -332,19 +335,16 @@ struct NllState {
 }
 
 /// Per `vocab`-wide row of `logits`: `p = softmax(x)` and `nll = log Σ exp(x − max x) + max x −
-/// x[target]`. The exponentials and sums run as in [`softmax_row`].
+/// x[target]`, with [`softmax_row`].
 fn nll_rows(logits: &[f32], targets: &[i64], vocab: usize) -> (Vec<f32>, Vec<f32>) {
     assert_eq!(logits.len(), targets.len() * vocab, "one target per row of logits");
-    let (mut nll, mut softmax) = (vec![0.0; targets.len()], zeros(logits.len()));
+    // The softmax is computed in place over a copy of the logits.
+    let (mut nll, mut softmax) = (vec![0.0; targets.len()], par_vec(logits.par_iter().copied()));
     let tasks = nll.par_chunks_mut(ROWS_PER_TASK).zip(softmax.par_chunks_mut(ROWS_PER_TASK * vocab)).zip(logits.par_chunks(ROWS_PER_TASK * vocab));
     tasks.zip(targets.par_chunks(ROWS_PER_TASK)).for_each(|(((nll, p), x), targets)| {
         for (((nll, p), x), &target) in nll.iter_mut().zip(p.chunks_mut(vocab)).zip(x.chunks(vocab)).zip(targets) {
             let target = usize::try_from(target).ok().filter(|&t| t < vocab).unwrap_or_else(|| panic!("target {target} outside a vocabulary of {vocab}"));
-            let max = lanes(x, f32::NEG_INFINITY, f32::max).into_iter().fold(f32::NEG_INFINITY, f32::max);
-            p.iter_mut().zip(x).for_each(|(p, &x)| *p = exp_or_zero(x - max));
-            let sum = lanes(p, 0.0, |a, b| a + b).iter().sum::<f32>();
-            let inv = 1.0 / sum;
-            p.iter_mut().for_each(|p| *p *= inv);
+            let (max, sum) = softmax_row(p, vocab);
             *nll = sum.ln() + max - x[target];
         }
     });
