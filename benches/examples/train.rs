@@ -4,7 +4,7 @@
 //! ```text
 //! train export --anchors RUN_A --links RUN_L --out MODEL [--full]
 //! train score --run RUN --data DIR [--split train|test] [--greedy] [--limit N]
-//! train anchors|links --data DIR --out RUN [--preset tiny|paper] [--backend flex|ndarray|wgpu]
+//! train anchors|links --data DIR --out RUN [--preset nano|tiny|paper] [--backend flex|ndarray|wgpu]
 //!       [--epochs E | --steps N] [--batch B] [--lr X] [--warmup N] [--seed S]
 //!       [--checkpoint-every K] [--topology] [--layout L] [--shared-vocab]
 //!       [--bucket W] [--init-from RUN0] [--stop-below X] [--no-checkpoint]
@@ -25,7 +25,7 @@
 //! `run.json` and `loss.csv` is written: the ablation's runs).
 //!
 //! The learning rate warms up linearly over `--warmup` steps (default 100) to `--lr` (default
-//! 1e-3 for the tiny preset, as the overfitting tests use, 1e-4 for the paper's) and then
+//! 1e-3 for the nano and tiny presets, as the overfitting tests use, 1e-4 for the paper's) and then
 //! follows one cosine over the rest of the run down to a tenth.
 //!
 //! The run folder holds `run.json` (the command, the resolved model and training configuration,
@@ -43,7 +43,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail, ensure};
 use ql_models::checkpoint::{ModelKind, StepRecord, read_meta};
 use ql_models::data::{AnchorExample, LinkExample};
-use ql_models::{AnchorModelConfig, AnchorTrainer, Backend, LinkModelConfig, LinkTrainer, LrSchedule, Progress, TrainConfig, TripletSchedule};
+use ql_models::{AnchorTrainer, Backend, LinkTrainer, LrSchedule, Preset, Progress, TrainConfig, TripletSchedule};
 use ql_token::Vocab;
 use serde_json::{Value, json};
 
@@ -54,7 +54,7 @@ struct Args {
     kind: ModelKind,
     data: PathBuf,
     out: PathBuf,
-    paper: bool,
+    preset: Preset,
     backend: Backend,
     epochs: usize,
     steps: Option<usize>,
@@ -83,7 +83,7 @@ fn parse() -> Result<Args> {
         kind,
         data: PathBuf::new(),
         out: PathBuf::new(),
-        paper: false,
+        preset: Preset::Tiny,
         backend: Backend::Flex,
         epochs: 20,
         steps: None,
@@ -105,13 +105,7 @@ fn parse() -> Result<Args> {
         match flag.as_str() {
             "--data" => a.data = PathBuf::from(value()?),
             "--out" => a.out = PathBuf::from(value()?),
-            "--preset" => {
-                a.paper = match value()?.as_str() {
-                    "tiny" => false,
-                    "paper" => true,
-                    p => bail!("unknown preset `{p}`: tiny or paper"),
-                }
-            }
+            "--preset" => a.preset = value()?.parse()?,
             "--backend" => a.backend = Backend::from_name(value()?)?,
             "--epochs" => a.epochs = value()?.parse().context("--epochs")?,
             "--steps" => a.steps = Some(value()?.parse().context("--steps")?),
@@ -282,10 +276,10 @@ fn main() -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
 
     let anchor_config = {
-        let c = if args.paper { AnchorModelConfig::paper(vocab.size() as usize) } else { AnchorModelConfig::tiny(vocab.size() as usize) };
+        let c = args.preset.anchors(vocab.size() as usize);
         c.with_topology(args.topology)
     };
-    let link_config = if args.paper { LinkModelConfig::paper() } else { LinkModelConfig::tiny() };
+    let link_config = args.preset.links();
     let schedule = TripletSchedule::new();
     let n_points = match args.kind {
         ModelKind::Anchors => anchor_config.encoder.n_points,
@@ -318,7 +312,7 @@ fn main() -> Result<()> {
         ModelKind::Links => args.epochs * n_examples,
     });
     let lr = LrSchedule::new()
-        .with_lr(args.lr.unwrap_or(if args.paper { 1e-4 } else { 1e-3 }))
+        .with_lr(args.lr.unwrap_or(args.preset.lr()))
         .with_warmup(args.warmup)
         .with_cycle(steps.saturating_sub(args.warmup).max(1));
     let train_config = TrainConfig::new(steps)
@@ -344,7 +338,7 @@ fn main() -> Result<()> {
     let run = json!({
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "stage": match args.kind { ModelKind::Anchors => "anchors", ModelKind::Links => "links" },
-        "preset": if args.paper { "paper" } else { "tiny" },
+        "preset": args.preset.name(),
         "layout": vocab.layout.name(),
         "axis_aware": vocab.axis_aware,
         "backend": args.backend.name(),

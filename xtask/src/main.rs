@@ -18,7 +18,7 @@
 //! - `cargo xtask data artist | goldberg | primitives`: dataset folders (cleaned, filtered,
 //!   de-duplicated, normalised meshes with a manifest; the reserved evaluation meshes left
 //!   out). See [`data`].
-//! - `cargo xtask train anchors|links --data DIR --out RUN [--preset tiny|paper]`: a training
+//! - `cargo xtask train anchors|links --data DIR --out RUN [--preset nano|tiny|paper]`: a training
 //!   run (the `train` example of `benches/`: resolved config, manifest hash, loss CSV,
 //!   checkpoints, resumable) and its loss plot `RUN/loss.png`; `train export` makes the model
 //!   folder `quadlink generate` reads.

@@ -37,7 +37,7 @@ pub struct Args {
 #[derive(Debug, clap::Args)]
 pub struct Options {
     /// Model folder (`anchors/`, `links/` checkpoints); default: `$QUADLINK_MODEL`, else the
-    /// model that ships with the repository (`models/tiny`).
+    /// model that ships with the repository (`models/nano`).
     #[arg(long)]
     model: Option<PathBuf>,
     /// Seed of the surface sample and of the token draws.
@@ -75,7 +75,7 @@ pub fn model_dir(explicit: Option<&Path>) -> PathBuf {
     if let Some(dir) = std::env::var_os("QUADLINK_MODEL") {
         return PathBuf::from(dir);
     }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/tiny")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/nano")
 }
 
 /// What `generate` made, for `demo` and the report.

@@ -8,7 +8,7 @@ pub enum ModelError {
     /// A checkpoint written by another version of the checkpoint format.
     #[error(
         "{path}: checkpoint format version {found}, this build reads version {expected}; \
-         regenerate it by training again (`cargo xtask train anchors|links --preset tiny ...`) \
+         regenerate it by training again (`cargo xtask train anchors|links --preset nano|tiny ...`) \
          with this version of ql-models"
     )]
     FormatVersion { path: PathBuf, found: u32, expected: u32 },

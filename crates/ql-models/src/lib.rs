@@ -20,7 +20,8 @@
 //!   `ndarray`, `wgpu`: cargo features of this crate) to one.
 //!
 //! Every configuration is a burn [`Config`](burn::config::Config) with a `paper()` preset (the
-//! paper's sizes) and a `tiny()` preset that trains on two CPU cores.
+//! paper's sizes) and a `tiny()` preset that trains on two CPU cores; [`Preset`] names those
+//! and the `nano` size the shipped model has, for both stages at once.
 //!
 //! # What this crate is not for
 //!
@@ -45,6 +46,7 @@ pub mod layers;
 pub mod link;
 pub mod optim;
 pub mod pipeline;
+pub mod preset;
 pub mod sample;
 pub mod schedule;
 pub mod train;
@@ -58,6 +60,7 @@ pub use hourglass::{Hourglass, HourglassConfig};
 pub use host::{HostHourglass, HostState};
 pub use link::{LinkModel, LinkModelConfig};
 pub use pipeline::{Prediction, QuadLinkModel};
+pub use preset::Preset;
 pub use sample::{DecodePath, Generated, SamplerConfig, generate};
 pub use schedule::LrSchedule;
 pub use train::{AnchorTrainer, LinkTrainer, Progress, TrainConfig, export_model, load_anchor_model, load_link_model};

@@ -743,3 +743,21 @@ fn softmax_last_matches_burns_softmax_in_value_and_gradient() {
     let plain = Tensor::<4>::from_data(TensorData::new(scores.clone(), shape), &device.clone().inner());
     assert_eq!(to_vec(softmax_last(plain.clone())), to_vec(softmax(plain, 3)));
 }
+
+#[test]
+fn presets_are_ordered_by_size_and_nano_ships_in_a_few_megabytes() {
+    // Half-precision files hold two bytes a parameter; the nano preset is the shipped model's.
+    let device = device();
+    let vocab = Vocab::default();
+    let sizes: Vec<(usize, usize)> = [ql_models::Preset::Nano, ql_models::Preset::Tiny]
+        .into_iter()
+        .map(|p| (p.anchors(vocab.size() as usize).init(&device).num_params(), p.links().init(&device).num_params()))
+        .collect();
+    let (nano, tiny) = (sizes[0], sizes[1]);
+    assert!(nano.0 < tiny.0 && nano.1 < tiny.1, "nano {nano:?} must be smaller than tiny {tiny:?}");
+    let nano_bytes = 2 * (nano.0 + nano.1);
+    assert!(nano_bytes < 8_000_000, "the nano preset's half-precision weights take {nano_bytes} bytes");
+    // The tiny preset as documented (12.85 M and 6.69 M parameters).
+    assert_eq!((tiny.0 / 10_000, tiny.1 / 10_000), (1285, 669), "tiny preset: {tiny:?}");
+    eprintln!("nano: {nano:?} parameters, {nano_bytes} bytes in half precision");
+}
