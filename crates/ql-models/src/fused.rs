@@ -70,7 +70,9 @@ use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::tensor::{FloatTensor, IntTensor};
-use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, TensorMetadata, backend_extension};
+use burn::backend::{Autodiff, Backend, Dispatch, TensorMetadata, backend_extension};
+#[cfg(any(feature = "flex", feature = "ndarray"))]
+use burn::backend::DispatchDevice;
 use burn::tensor::activation::log_softmax;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Bool, DType, Device, Int, Shape, Tensor, TensorData, try_read_sync};
@@ -84,6 +86,8 @@ use crate::layers::{LAYER_NORM_EPS, MASKED, softmax_last};
 pub trait FusedOps: Backend {
     /// `softmax(q kᵀ / √head_dim, masked) v`: `q` is `[batch, heads, queries, head_dim]`, `k`
     /// and `v` `[batch, heads, keys, head_dim]`; `causal` hides key `j > i` from query `i`.
+    // A build with neither CPU backend (wgpu only) compiles no body of this method.
+    #[cfg_attr(not(any(feature = "flex", feature = "ndarray")), allow(unused_variables))]
     fn sdpa(q: FloatTensor<Self>, k: FloatTensor<Self>, v: FloatTensor<Self>, causal: bool) -> FloatTensor<Self> {
         attention_forward::<Self>(q, k, v, causal).0
     }
