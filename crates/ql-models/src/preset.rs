@@ -112,7 +112,7 @@ mod tests {
     #[test]
     fn the_presets_keep_their_stages_compatible() {
         for p in Preset::ALL {
-            let a = p.anchors(3073);
+            let a = p.anchors(ql_token::Vocab::default().size() as usize);
             assert_eq!(a.decoder.d_context, a.encoder.width, "{p}: Stage I's decoder must read its encoder's width");
             assert_eq!(a.decoder.width % a.decoder.n_heads, 0, "{p}");
             let l = p.links();
