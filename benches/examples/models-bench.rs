@@ -57,6 +57,7 @@ fn main() -> Result<()> {
         .map(|i| AnchorExample {
             name: format!("random-{i}"),
             points: (0..6 * n_points).map(|_| (rng.next_f64() * 2.0 - 1.0) as f32).collect(),
+            extra_views: Vec::new(),
             tokens: (0..=SEQ).map(|_| rng.below(u64::from(vocab.n_coords())) as u32).collect(),
             topology: None,
         })

@@ -7,8 +7,12 @@
 //! train anchors|links --data DIR --out RUN [--preset nano|tiny|paper] [--backend flex|ndarray|wgpu]
 //!       [--epochs E | --steps N] [--batch B] [--lr X] [--warmup N] [--seed S]
 //!       [--checkpoint-every K] [--topology] [--layout L] [--shared-vocab]
-//!       [--bucket W] [--init-from RUN0] [--stop-below X] [--no-checkpoint]
+//!       [--bucket W] [--views K] [--init-from RUN0] [--stop-below X] [--no-checkpoint]
 //! ```
+//!
+//! `--views K` (Stage I) draws `K` point clouds of each training mesh (seeded; default 1) and
+//! feeds epoch `e` the cloud `e mod K`, so that the encoder cannot learn one fixed sample of a
+//! shape in place of its surface.
 //!
 //! `--bucket W` (Stage I) batches sequences of similar length: the shuffled epoch is cut into
 //! windows of `W` batches, each sorted by length, and the batches are shuffled again
@@ -69,6 +73,7 @@ struct Args {
     no_checkpoint: bool,
     bucket: Option<usize>,
     init_from: Option<PathBuf>,
+    views: usize,
 }
 
 fn parse() -> Result<Args> {
@@ -98,6 +103,7 @@ fn parse() -> Result<Args> {
         no_checkpoint: false,
         bucket: None,
         init_from: None,
+        views: 1,
     };
     let mut it = rest.iter();
     while let Some(flag) = it.next() {
@@ -124,11 +130,14 @@ fn parse() -> Result<Args> {
             "--no-checkpoint" => a.no_checkpoint = true,
             "--bucket" => a.bucket = Some(value()?.parse().context("--bucket")?),
             "--init-from" => a.init_from = Some(PathBuf::from(value()?)),
+            "--views" => a.views = value()?.parse().context("--views")?,
             other => bail!("unknown option `{other}`"),
         }
     }
     ensure!(!a.data.as_os_str().is_empty() && !a.out.as_os_str().is_empty(), "--data DIR and --out RUN are required");
     ensure!(a.batch >= 1, "--batch must be at least 1");
+    ensure!(a.views >= 1, "--views must be at least 1");
+    ensure!(a.views == 1 || a.kind == ModelKind::Anchors, "--views applies to Stage I (anchors) only");
     Ok(a)
 }
 
@@ -294,7 +303,7 @@ fn main() -> Result<()> {
         let mesh = ql_mesh::read_mesh(&row.file)?;
         let seed = example_seed(args.seed, i);
         let built = match args.kind {
-            ModelKind::Anchors => AnchorExample::from_mesh(&row.id, &mesh, vocab, n_points, seed, anchor_config.decoder.max_tokens).map(|mut e| {
+            ModelKind::Anchors => AnchorExample::from_mesh_views(&row.id, &mesh, vocab, n_points, seed, anchor_config.decoder.max_tokens, args.views).map(|mut e| {
                 e.topology = row.topology.filter(|_| args.topology);
                 anchors.push(e);
             }),
@@ -352,12 +361,14 @@ fn main() -> Result<()> {
         "train": serde_json::from_str::<Value>(&train_config.to_string())?,
         "triplet": serde_json::from_str::<Value>(&schedule.to_string())?,
         "init_from": init_from,
+        // Null for the one fixed cloud per mesh, as runs written before `--views` read.
+        "views": (args.views > 1).then_some(args.views),
         "epoch_tokens": epoch_tokens,
     });
     let run_path = args.out.join("run.json");
     if resuming {
         let before: Value = serde_json::from_str(&std::fs::read_to_string(&run_path).with_context(|| format!("reading {}", run_path.display()))?)?;
-        for key in ["stage", "preset", "layout", "axis_aware", "seed", "manifest_fnv1a64", "examples", "model", "train", "init_from"] {
+        for key in ["stage", "preset", "layout", "axis_aware", "seed", "manifest_fnv1a64", "examples", "model", "train", "init_from", "views"] {
             ensure!(without_nulls(&before[key]) == without_nulls(&run[key]), "{} was made with another `{key}` ({} then, {} now); use a new --out to start afresh", run_path.display(), before[key], run[key]);
         }
     } else {
@@ -405,7 +416,7 @@ fn main() -> Result<()> {
                     }
                     taken += 1;
                     let chosen: Vec<&AnchorExample> = chunk.iter().map(|&i| &anchors[i]).collect();
-                    let r = trainer.step(&ql_models::data::TokenBatch::new(&chosen, vocab));
+                    let r = trainer.step(&ql_models::data::TokenBatch::at_epoch(&chosen, vocab, epoch));
                     sum += r.loss;
                     n += 1;
                     observe(&r);

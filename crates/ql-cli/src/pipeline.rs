@@ -4,9 +4,10 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, bail, ensure};
 use ql_assembly::{AssemblyConfig, AssemblyInput, Retrieval, assemble};
 use ql_mesh::clean::{CleanConfig, clean};
+use ql_mesh::io::{PlyEncoding, write_atomic, write_ply_labeled_points};
 use ql_mesh::nalgebra::{Point3, Vector3};
 use ql_mesh::{Normalization, PolyMesh, SampleConfig, estimate_normals, farthest_point_sampling, mesh_stats, read_mesh, sample_surface};
 use ql_models::{Backend, QuadLinkModel, SamplerConfig};
@@ -31,6 +32,10 @@ pub struct Args {
     /// Write the report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Also write Stage I's anchors here, in the input's frame: a PLY of points with the
+    /// property `kind` (0 vertex, 1 face centroid), as `quadlink detokenize` writes them.
+    #[arg(long)]
+    anchors: Option<PathBuf>,
 }
 
 /// The model and sampling options `generate` and `demo` share.
@@ -84,16 +89,26 @@ pub struct Output {
     pub mesh: PolyMesh,
     /// The report (`--json`).
     pub report: serde_json::Value,
+    /// Stage I's vertices then centroids, in the input's frame.
+    pub anchors: Vec<Point3<f64>>,
+    /// How many of `anchors` are vertices.
+    pub n_vertices: usize,
 }
 
 pub fn run(a: &Args) -> Result<()> {
     refuse_overwrite(&a.output, &[&a.input])?;
-    if let Some(j) = &a.json {
-        refuse_overwrite(j, &[&a.input])?;
+    for extra in [&a.json, &a.anchors].into_iter().flatten() {
+        refuse_overwrite(extra, &[&a.input])?;
+        ensure!(extra != &a.output, "{} is named both as the output mesh and as another output", extra.display());
     }
     let input = read_mesh(&a.input)?;
     let out = generate(&input, &a.input.display().to_string(), &a.options)?;
     write_mesh(&a.output, &out.mesh)?;
+    if let Some(path) = &a.anchors {
+        let kinds: Vec<u8> = (0..out.anchors.len()).map(|i| u8::from(i >= out.n_vertices)).collect();
+        write_atomic(path, |w| write_ply_labeled_points(w, &out.anchors, "kind", &kinds, PlyEncoding::Ascii))
+            .with_context(|| format!("writing the anchors to {}", path.display()))?;
+    }
     print_report(&out.report);
     if let Some(j) = &a.json {
         write_json(j, &out.report, &[&a.input])?;
@@ -232,7 +247,8 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     if unit_mesh.n_faces() == 0 {
         eprintln!("warning: stage III assembled no face from {} vertices and {} centroids", p.vertices.len(), p.centroids.len());
     }
-    Ok(Output { mesh: frame.invert_mesh(&unit_mesh)?, report })
+    let anchors = p.vertices.iter().chain(&p.centroids).map(|&q| frame.invert(q)).collect();
+    Ok(Output { mesh: frame.invert_mesh(&unit_mesh)?, report, anchors, n_vertices: p.vertices.len() })
 }
 
 /// The demo's shape, bundled in the binary: a cylinder with quad sides and triangle-fan caps,

@@ -73,6 +73,27 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     let (ilo, ihi) = input.bounding_box().unwrap();
     assert!((lo - ilo).norm() < 0.05 && (hi - ihi).norm() < 0.05, "output {lo:?}–{hi:?} against input {ilo:?}–{ihi:?}");
 
+    // `--anchors` writes Stage I's 12 vertices and 10 centroids, in the input's frame, beside
+    // the same mesh.
+    let (again, anchors) = (dir.path().join("again.obj"), dir.path().join("anchors.ply"));
+    let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", input_path.to_str().unwrap(), "-o", again.to_str().unwrap(), "--model", model.to_str().unwrap()])
+        .args(["--temperature", "0", "--anchors", anchors.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert_eq!(std::fs::read(&again).unwrap(), std::fs::read(&out).unwrap(), "asking for the anchors changed the mesh");
+    let ply = std::fs::read_to_string(&anchors).unwrap();
+    let rows: Vec<Vec<f64>> = ply.split("end_header\n").nth(1).unwrap().lines().map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 22, "{ply}");
+    assert_eq!(rows.iter().filter(|r| r[3] == 1.0).count(), 10, "centroids have kind 1");
+    assert!(rows.iter().all(|r| (0..3).all(|k| r[k] >= ilo[k] - 0.05 && r[k] <= ihi[k] + 0.05)), "anchors outside the input's box: {rows:?}");
+    let same = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", input_path.to_str().unwrap(), "-o", again.to_str().unwrap(), "--model", model.to_str().unwrap(), "--anchors", again.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!same.status.success() && String::from_utf8_lossy(&same.stderr).contains("named both"), "{}", String::from_utf8_lossy(&same.stderr));
+
     // A point cloud without normals works too (normals estimated), and never over its input.
     let cloud = dir.path().join("cloud.xyz");
     let s = ql_mesh::sample_surface(&input, &ql_mesh::SampleConfig { n_points: 2000, seed: 4 }).unwrap();

@@ -32,6 +32,12 @@ pub fn unframe(tokens: &[u32], vocab: Vocab) -> Vec<u32> {
     tokens.iter().copied().filter(|&t| t != vocab.bos() && t != vocab.eos() && t != vocab.pad()).collect()
 }
 
+/// The seed of view `k` of a mesh whose first view was drawn with `seed` (view 0 is `seed`
+/// itself).
+pub fn view_seed(seed: u64, k: usize) -> u64 {
+    if k == 0 { seed } else { seed ^ (k as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93).rotate_left(17) }
+}
+
 /// A seeded surface sample as row-major `[n, 6]` floats: position, then unit normal.
 ///
 /// # Errors
@@ -53,6 +59,10 @@ pub struct AnchorExample {
     pub name: String,
     /// `[n_points, 6]` row-major.
     pub points: Vec<f32>,
+    /// Further point clouds of the same surface, each like `points` (drawn with other seeds):
+    /// epoch `e` of training reads view `e mod (1 + extra_views.len())`, `points` being view 0
+    /// ([`view`](Self::view)). Empty: every epoch sees the same cloud.
+    pub extra_views: Vec<Vec<f32>>,
     /// The framed model sequence ([`frame`]).
     pub tokens: Vec<u32>,
     /// `T / T_max` for topology conditioning, if any.
@@ -71,12 +81,31 @@ impl AnchorExample {
         if tokens.len() > max_tokens {
             return Err(ModelError::TooLong { name: name.to_owned(), tokens: tokens.len(), max: max_tokens });
         }
-        Ok(Self { name: name.to_owned(), points: point_cloud(name, mesh, n_points, seed)?, tokens, topology: None })
+        Ok(Self { name: name.to_owned(), points: point_cloud(name, mesh, n_points, seed)?, extra_views: Vec::new(), tokens, topology: None })
+    }
+
+    /// [`from_mesh`](Self::from_mesh) with `views` point clouds in all (at least one): view 0
+    /// drawn with `seed`, view `k` with [`view_seed`]`(seed, k)`.
+    ///
+    /// # Errors
+    /// As [`from_mesh`](Self::from_mesh).
+    pub fn from_mesh_views(name: &str, mesh: &PolyMesh, vocab: Vocab, n_points: usize, seed: u64, max_tokens: usize, views: usize) -> Result<Self, ModelError> {
+        let mut e = Self::from_mesh(name, mesh, vocab, n_points, seed, max_tokens)?;
+        e.extra_views = (1..views).map(|k| point_cloud(name, mesh, n_points, view_seed(seed, k))).collect::<Result<_, _>>()?;
+        Ok(e)
     }
 
     /// Number of points.
     pub fn n_points(&self) -> usize {
         self.points.len() / 6
+    }
+
+    /// The point cloud training reads at `epoch` (see [`extra_views`](Self::extra_views)).
+    pub fn view(&self, epoch: usize) -> &[f32] {
+        match epoch % (1 + self.extra_views.len()) {
+            0 => &self.points,
+            k => &self.extra_views[k - 1],
+        }
     }
 }
 
@@ -165,6 +194,15 @@ impl TokenBatch {
     /// # Panics
     /// If `examples` is empty or their point counts differ.
     pub fn new(examples: &[&AnchorExample], vocab: Vocab) -> Self {
+        Self::at_epoch(examples, vocab, 0)
+    }
+
+    /// [`new`](Self::new) with each example's point cloud for `epoch`
+    /// ([`AnchorExample::view`]).
+    ///
+    /// # Panics
+    /// As [`new`](Self::new).
+    pub fn at_epoch(examples: &[&AnchorExample], vocab: Vocab, epoch: usize) -> Self {
         assert!(!examples.is_empty(), "an empty batch");
         let n_points = examples[0].n_points();
         assert!(examples.iter().all(|e| e.n_points() == n_points), "every example of a batch needs the same number of points");
@@ -186,7 +224,7 @@ impl TokenBatch {
                 batch.targets[r * len + i] = i64::from(w[1]);
                 batch.weights[r * len + i] = if w[1] == vocab.pad() { 0.0 } else { 1.0 };
             }
-            batch.points.extend_from_slice(&e.points);
+            batch.points.extend_from_slice(e.view(epoch));
             batch.topology.push(e.topology.unwrap_or(0.0));
         }
         batch

@@ -334,7 +334,8 @@ impl AnchorTrainer {
 
     /// Trains until `config.steps`, calling `observe` after every step (for example
     /// [`Progress::observe`]). Examples are taken in the [`epoch_batches`] of the run's
-    /// `batch_size` and `bucket` (the last batch of an epoch may be smaller). With a
+    /// `batch_size` and `bucket` (the last batch of an epoch may be smaller), each with its
+    /// point cloud for the epoch ([`AnchorExample::view`]). With a
     /// `checkpoint` directory, a checkpoint is written every `config.checkpoint_every` steps
     /// and at the end.
     ///
@@ -355,7 +356,7 @@ impl AnchorTrainer {
                 batches = (epoch, epoch_batches(&lengths, batch_size, self.config.bucket, self.config.seed, epoch));
             }
             let chosen: Vec<&AnchorExample> = batches.1[slot].iter().map(|&i| &examples[i]).collect();
-            let record = self.step(&TokenBatch::new(&chosen, vocab));
+            let record = self.step(&TokenBatch::at_epoch(&chosen, vocab, epoch));
             observe(&record);
             if let Some(dir) = checkpoint.filter(|_| self.checkpoint_due()) {
                 self.save(dir, vocab)?;

@@ -325,6 +325,37 @@ fn checkpoints_round_trip_bit_exactly_and_resume_or_continue_the_same_run() {
     assert!(matches!(err, ModelError::FormatVersion { .. }), "{err}");
 }
 
+#[test]
+fn extra_point_cloud_views_cycle_by_epoch_through_training() {
+    let vocab = Vocab::default();
+    let meshes = four_meshes();
+    let build = |views| -> Vec<AnchorExample> {
+        meshes.iter().map(|(n, m)| AnchorExample::from_mesh_views(n, m, vocab, 64, 1, 128, views).expect("example")).collect()
+    };
+    let (one, three) = (build(1), build(3));
+    let e = &three[0];
+    assert_eq!(one[0], AnchorExample::from_mesh(&meshes[0].0, &meshes[0].1, vocab, 64, 1, 128).expect("example"));
+    assert_eq!((e.extra_views.len(), e.points.clone(), e.tokens.clone()), (2, one[0].points.clone(), one[0].tokens.clone()));
+    assert_ne!(e.view(1), e.view(0), "another seed draws another cloud");
+    assert_ne!(e.view(2), e.view(1));
+    assert_eq!((e.view(3), e.view(4)), (e.view(0), e.view(1)), "views cycle with the epoch");
+    assert_eq!(TokenBatch::at_epoch(&[e], vocab, 2).points, e.extra_views[1]);
+    assert_eq!(TokenBatch::at_epoch(&[e], vocab, 0), TokenBatch::new(&[e], vocab));
+
+    // Four examples in batches of two: steps 0 and 1 are epoch 0 (the same clouds with one view
+    // or two), steps 2 and 3 epoch 1 (other clouds with two views).
+    let device = device().autodiff();
+    let train = TrainConfig::new(4).with_batch_size(2).with_lr(LrSchedule::new().with_lr(1e-3).with_warmup(2));
+    let losses = |examples: &[AnchorExample]| {
+        let mut t = AnchorTrainer::new(small_config(vocab), vocab, train.clone(), &device);
+        t.train(examples, vocab, None, &mut |_| {}).expect("train");
+        t.log.iter().map(|r| r.loss).collect::<Vec<_>>()
+    };
+    let (a, b) = (losses(&one), losses(&build(2)));
+    assert_eq!(a[..2], b[..2], "epoch 0 reads view 0 either way");
+    assert!(a[2..].iter().zip(&b[2..]).all(|(x, y)| x != y), "epoch 1 must read the second views: {a:?} vs {b:?}");
+}
+
 /// Loading a checkpoint draws from burn's global generator (each fresh parameter, before the
 /// record replaces it). A load in another thread must not change the weights a seeded
 /// initialisation gets: CI once saw a resumed run's step 0 differ from a straight run's because
