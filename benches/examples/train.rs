@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! train export --anchors RUN_A --links RUN_L --out MODEL [--full]
-//! train score --run RUN --data DIR [--split train|test] [--greedy] [--limit N]
+//! train score --run RUN --data DIR [--split train|test] [--greedy | --mismatched] [--limit N]
 //! train anchors|links --data DIR --out RUN [--preset nano|tiny|paper] [--backend flex|ndarray|wgpu]
 //!       [--epochs E | --steps N] [--batch B] [--lr X] [--warmup N] [--seed S]
 //!       [--checkpoint-every K] [--topology] [--layout L] [--shared-vocab]
@@ -478,9 +478,14 @@ fn main() -> Result<()> {
 /// first three (the first vertex) and the largest, and with `--greedy` how many leading tokens
 /// greedy decoding of that cloud shares with the true sequence. A validation loss, and the
 /// check of whether a model that fits its sequences under teacher forcing also regenerates them.
+///
+/// With `--mismatched`, each sequence is scored with the point cloud of the next scored mesh of
+/// the split (cyclically): the rise of the loss over the matched score is what the point
+/// cloud tells the model.
 fn score(rest: &[String]) -> Result<()> {
-    let usage = "usage: train score --run RUN --data DIR [--split train|test] [--greedy] [--limit N] (RUN: a Stage I run folder, or a model folder's anchors/)";
+    let usage = "usage: train score --run RUN --data DIR [--split train|test] [--greedy | --mismatched] [--limit N] (RUN: a Stage I run folder, or a model folder's anchors/)";
     let (mut run, mut data, mut split, mut greedy, mut limit) = (None, None, "test".to_string(), false, usize::MAX);
+    let mut mismatched = false;
     let mut it = rest.iter();
     while let Some(flag) = it.next() {
         let mut value = || it.next().with_context(|| format!("{flag} needs a value"));
@@ -489,11 +494,13 @@ fn score(rest: &[String]) -> Result<()> {
             "--data" => data = Some(PathBuf::from(value()?)),
             "--split" => split = value()?.clone(),
             "--greedy" => greedy = true,
+            "--mismatched" => mismatched = true,
             "--limit" => limit = value()?.parse().context("--limit")?,
             other => bail!("unknown option `{other}`; {usage}"),
         }
     }
     let (run, data) = (run.context(usage)?, data.context(usage)?);
+    ensure!(!(greedy && mismatched), "--greedy decodes a mesh's own cloud; it does not go with --mismatched");
     let run_json: Value = serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).with_context(|| format!("reading {}", run.join("run.json").display()))?)?;
     let seed = run_json["seed"].as_u64().context("run.json has no seed")?;
     let device = Backend::Flex.device()?;
@@ -502,25 +509,35 @@ fn score(rest: &[String]) -> Result<()> {
     let (model, config, vocab, meta) = ql_models::load_anchor_model(&checkpoint, &device)?;
     let (rows, _) = read_split(&data, &split)?;
     println!("id\ttargets\tmean_nll\tfirst_point_nll\tmax_nll\tmax_at{}", if greedy { "\tgreedy_agrees\tgreedy_tokens\ttrue_tokens" } else { "" });
-    let (mut total, mut targets, mut exact, mut scored) = (0.0f64, 0usize, 0usize, 0usize);
+    let mut examples = Vec::new();
     for (i, row) in rows.iter().enumerate().take(limit) {
         let mesh = ql_mesh::read_mesh(&row.file)?;
-        let mut e = match AnchorExample::from_mesh(&row.id, &mesh, vocab, config.encoder.n_points, example_seed(seed, i), config.decoder.max_tokens) {
-            Ok(e) => e,
-            Err(err) => {
-                eprintln!("{}: skipped ({err})", row.id);
-                continue;
+        match AnchorExample::from_mesh(&row.id, &mesh, vocab, config.encoder.n_points, example_seed(seed, i), config.decoder.max_tokens) {
+            Ok(mut e) => {
+                e.topology = row.topology.filter(|_| config.topology);
+                examples.push(e);
             }
-        };
-        e.topology = row.topology.filter(|_| config.topology);
-        let batch = ql_models::data::TokenBatch::new(&[&e], vocab);
+            Err(err) => eprintln!("{}: skipped ({err})", row.id),
+        }
+    }
+    if mismatched && examples.len() > 1 {
+        let first = examples[0].points.clone();
+        for j in 0..examples.len() - 1 {
+            examples[j].points = examples[j + 1].points.clone();
+        }
+        let last = examples.len() - 1;
+        examples[last].points = first;
+    }
+    let (mut total, mut targets, mut exact, mut scored) = (0.0f64, 0usize, 0usize, 0usize);
+    for e in &examples {
+        let batch = ql_models::data::TokenBatch::new(&[e], vocab);
         let nll = ql_models::to_vec(ql_models::train::token_nll(&model, &batch, &device));
         let n = batch.n_targets();
         let sum: f64 = nll.iter().map(|&x| f64::from(x)).sum();
         let (at, max) = nll.iter().copied().enumerate().fold((0, 0.0f32), |best, (j, x)| if x > best.1 { (j, x) } else { best });
         // The first three targets: the first vertex's coordinates, from which the rest follows.
         let first: f32 = nll.iter().take(3).sum();
-        let mut line = format!("{}\t{n}\t{:.5}\t{first:.4}\t{max:.4}\t{at}", row.id, sum / n.max(1) as f64);
+        let mut line = format!("{}\t{n}\t{:.5}\t{first:.4}\t{max:.4}\t{at}", e.name, sum / n.max(1) as f64);
         if greedy {
             let g = ql_models::generate(&model, &e.points, e.topology, vocab, &ql_models::SamplerConfig::greedy(), &device)?;
             let agree = g.tokens.iter().zip(&e.tokens).take_while(|(a, b)| a == b).count();
@@ -540,6 +557,7 @@ fn score(rest: &[String]) -> Result<()> {
             "meshes": scored,
             "mean_nll": total / targets.max(1) as f64,
             "greedy_exact": greedy.then_some(exact),
+            "mismatched": mismatched,
         })
     );
     Ok(())

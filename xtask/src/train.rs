@@ -4,7 +4,7 @@
 //! `cargo xtask train export --anchors RUN_A --links RUN_L --out MODEL [--full]` writes the
 //! model folder `quadlink generate --model` reads (half-precision weights unless `--full`);
 //! `cargo xtask train plot RUN` redraws a run's `loss.png` from its `loss.csv`;
-//! `cargo xtask train score --run RUN --data DIR [--split train|test] [--greedy]` reports a
+//! `cargo xtask train score --run RUN --data DIR [--split train|test] [--greedy | --mismatched]` reports a
 //! Stage I checkpoint's teacher-forced loss per mesh (and how far greedy decoding follows it).
 //!
 //! By default the example is the copy `cargo test --workspace --no-run` builds (dependencies
