@@ -520,13 +520,14 @@ fn score(rest: &[String]) -> Result<()> {
             Err(err) => eprintln!("{}: skipped ({err})", row.id),
         }
     }
-    if mismatched && examples.len() > 1 {
-        let first = examples[0].points.clone();
-        for j in 0..examples.len() - 1 {
-            examples[j].points = examples[j + 1].points.clone();
+    if mismatched {
+        let mut clouds: Vec<Vec<f32>> = examples.iter_mut().map(|e| std::mem::take(&mut e.points)).collect();
+        if !clouds.is_empty() {
+            clouds.rotate_left(1);
         }
-        let last = examples.len() - 1;
-        examples[last].points = first;
+        for (e, cloud) in examples.iter_mut().zip(clouds) {
+            e.points = cloud;
+        }
     }
     let (mut total, mut targets, mut exact, mut scored) = (0.0f64, 0usize, 0usize, 0usize);
     for e in &examples {
