@@ -85,6 +85,12 @@ impl Default for CentroidTolerance {
 }
 
 impl CentroidTolerance {
+    /// Every tolerance multiplied by `factor`: for anchors less precise than the paper's
+    /// model predicts them (its tolerances are about one quantisation level, 2/1024).
+    pub fn scaled(self, factor: f64) -> Self {
+        Self { triangle: self.triangle * factor, quad: self.quad * factor, polygon: self.polygon * factor }
+    }
+
     /// The tolerance of an arity.
     pub fn of(&self, arity: usize) -> f64 {
         match arity {

@@ -11,7 +11,7 @@ use ql_assembly::{
 use ql_mesh::generators::{
     BoxParams, CylinderParams, GoldbergParams, LatheParams, TorusParams, box_mesh, cylinder, goldberg, lathe, torus,
 };
-use ql_mesh::nalgebra::Point3;
+use ql_mesh::nalgebra::{Point3, Vector3};
 use ql_mesh::verify::check_polygon;
 use ql_mesh::{PolyMesh, normalize, vertex_centroid};
 
@@ -124,6 +124,35 @@ fn ablations_change_what_passes() {
     // With the full checks every face of an axis-aligned box comes back by Euclidean retrieval
     // too: its nearest four vertices are its corners.
     assert_eq!(face_sets(&full.mesh), face_sets(&mesh));
+}
+
+#[test]
+fn scaled_tolerance_admits_anchors_a_few_levels_off() {
+    // Every centroid predicted three quantisation levels off along each axis (a distance of
+    // 3·√3·2/1024 ≈ 0.0101): the paper's 2e-3 refuses every face, six times it (0.012) none.
+    let mesh = box_mesh(&BoxParams { size: [2.0, 1.5, 1.0], segments: [4, 3, 2] }).unwrap();
+    let (m, _) = normalize(&mesh).unwrap();
+    let d = 3.0 * 2.0 / 1024.0;
+    let shifted: Vec<Point3<f64>> = centroids(&m).iter().map(|c| c + Vector3::new(d, d, d)).collect();
+    let (ev, ec) = oracle_embedding(&m, 64, 7);
+    let run = |factor: f64| {
+        let config = AssemblyConfig { tolerance: ql_assembly::CentroidTolerance::default().scaled(factor), ..Default::default() };
+        let out = assemble(
+            &AssemblyInput { vertices: m.positions(), centroids: &shifted, retrieval: Retrieval::Embeddings { vertices: &ev, centroids: &ec, dim: 64 } },
+            &config,
+        )
+        .unwrap();
+        check_invariants(&out, m.positions(), &shifted, &config);
+        out
+    };
+    let paper = run(1.0);
+    assert_eq!((paper.mesh.n_faces(), paper.recon_rate), (0, Some(0.0)));
+    assert!(paper.outcomes.iter().all(|o| o.rejections.centroid > 0));
+    let loose = run(6.0);
+    assert_eq!(loose.recon_rate, Some(1.0));
+    assert_eq!(face_sets(&loose.mesh), face_sets(&m));
+    let t = ql_assembly::CentroidTolerance::default().scaled(6.0);
+    assert!((t.triangle - 0.03).abs() < 1e-15 && (t.quad - 0.012).abs() < 1e-15 && (t.polygon - 0.012).abs() < 1e-15);
 }
 
 proptest! {

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail, ensure};
-use ql_assembly::{AssemblyConfig, AssemblyInput, Retrieval, assemble};
+use ql_assembly::{AssemblyConfig, AssemblyInput, CentroidTolerance, Retrieval, assemble};
 use ql_mesh::clean::{CleanConfig, clean};
 use ql_mesh::io::{PlyEncoding, write_atomic, write_ply_labeled_points};
 use ql_mesh::nalgebra::{Point3, Vector3};
@@ -63,6 +63,11 @@ pub struct Options {
     /// Face arities in the order Stage III tries them (`6,5` for Goldberg polyhedra).
     #[arg(long, value_delimiter = ',', default_values_t = [4, 3])]
     arities: Vec<usize>,
+    /// Factor on Stage III's centroid tolerances (the paper's 5e-3 for triangles and 2e-3 for
+    /// larger faces, about one quantisation level): more than 1 admits faces from anchors
+    /// that a small model places a few levels off, and more wrong ones.
+    #[arg(long, default_value_t = 1.0)]
+    centroid_scale: f64,
     /// burn backend: flex (CPU), ndarray (CPU) or wgpu (GPU), as built.
     #[arg(long, default_value = "flex")]
     backend: String,
@@ -146,6 +151,7 @@ pub fn print_report(r: &serde_json::Value) {
 
 /// Stages I–III on `input` (a mesh, sampled; or a cloud); `name` names it in errors.
 pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
+    ensure!(a.centroid_scale > 0.0 && a.centroid_scale.is_finite(), "--centroid-scale must be a positive number, not {}", a.centroid_scale);
     let dir = model_dir(a.model.as_deref());
     if !dir.join("anchors").is_dir() || !dir.join("links").is_dir() {
         bail!(
@@ -189,7 +195,11 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
 
     let bar = spinner("stage III: faces")?;
     let start = Instant::now();
-    let config = AssemblyConfig { arities: a.arities.clone(), ..AssemblyConfig::default() };
+    let config = AssemblyConfig {
+        arities: a.arities.clone(),
+        tolerance: CentroidTolerance::default().scaled(a.centroid_scale),
+        ..AssemblyConfig::default()
+    };
     let retrieval = Retrieval::Embeddings { vertices: &p.vertex_embeddings, centroids: &p.centroid_embeddings, dim: p.dim };
     let assembly = assemble(&AssemblyInput { vertices: &p.vertices, centroids: &p.centroids, retrieval }, &config)?;
     // Predicted vertices no face uses are dropped (with exact duplicates; nothing is welded).
@@ -227,6 +237,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "model": std::fs::canonicalize(&dir).unwrap_or_else(|_| dir.clone()).display().to_string(),
         "seed": a.seed,
         "temperature": a.temperature,
+        "centroid_scale": a.centroid_scale,
         "tokens": p.generated.tokens.len(),
         "finished": p.generated.finished,
         "vertices": p.vertices.len(),

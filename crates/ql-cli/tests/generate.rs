@@ -127,6 +127,23 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
         .output()
         .unwrap();
     assert!(String::from_utf8_lossy(&missing.stderr).contains("no model at"), "{}", String::from_utf8_lossy(&missing.stderr));
+    // A looser centroid tolerance still gives the memorised box (its anchors are exact); a
+    // factor that is not positive is refused before the model is run.
+    let (loose, loose_report) = (dir.path().join("loose.obj"), dir.path().join("loose.json"));
+    let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", input_path.to_str().unwrap(), "-o", loose.to_str().unwrap(), "--model", model.to_str().unwrap()])
+        .args(["--temperature", "0", "--centroid-scale", "4", "--json", loose_report.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&loose_report).unwrap()).unwrap();
+    assert_eq!((r["quads"].as_u64(), r["centroid_scale"].as_f64()), (Some(10), Some(4.0)), "{r}");
+    let bad = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", input_path.to_str().unwrap(), "-o", dir.path().join("y.obj").to_str().unwrap(), "--model", model.to_str().unwrap(), "--centroid-scale", "0"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--centroid-scale must be a positive number, not 0"), "{}", String::from_utf8_lossy(&bad.stderr));
+    assert!(!dir.path().join("y.obj").exists());
 }
 
 #[test]
