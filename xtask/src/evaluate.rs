@@ -1,5 +1,5 @@
 //! `cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--limit N]
-//! [--seed S] [--temperature T] [--centroid-scale F] [--section KEY] [--release] [--no-docs]`: the paper's Table 1 columns for a
+//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--section KEY] [--release] [--no-docs]`: the paper's Table 1 columns for a
 //! model on a dataset's test split (or, with `--split train`, on what it was trained on).
 //!
 //! For every row of the split of `DIR/manifest.tsv`, `quadlink generate` makes a mesh from the test
@@ -34,7 +34,7 @@ use serde_json::Value;
 
 use crate::bench::{machine, root, target_dir, update_doc_section};
 
-const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--section KEY] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
+const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--section KEY] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
     let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, "0".to_string(), false, true);
@@ -42,6 +42,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let mut ablation = false;
     let mut section = None;
     let mut centroid_scale = "1".to_string();
+    let mut candidates = "1".to_string();
     let (mut tokenisation, mut target, mut max_epochs) = (false, 0.1f64, 200usize);
     let mut it = args.iter();
     while let Some(&flag) = it.next() {
@@ -55,6 +56,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             "--seed" => seed = value()?.parse().context("--seed")?,
             "--temperature" => temperature = value()?.to_string(),
             "--centroid-scale" => centroid_scale = value()?.to_string(),
+            "--candidates" => candidates = value()?.to_string(),
             "--release" => release = true,
             "--split" => split = value()?.to_string(),
             "--ablation" => ablation = true,
@@ -101,7 +103,7 @@ pub fn run(args: &[&str]) -> Result<()> {
         }
         let mut cmd = Command::new(&bin);
         cmd.arg("generate").arg(&row.file).arg("-o").arg(&pred).arg("--model").arg(&model);
-        cmd.args(["--seed", &seed.to_string(), "--temperature", &temperature, "--centroid-scale", &centroid_scale]).arg("--json").arg(&report);
+        cmd.args(["--seed", &seed.to_string(), "--temperature", &temperature, "--centroid-scale", &centroid_scale, "--candidates", &candidates]).arg("--json").arg(&report);
         if let Some(t) = row.topology {
             cmd.args(["--topology", &t.to_string(), "--arities", "6,5"]);
         }

@@ -68,6 +68,12 @@ pub struct Options {
     /// that a small model places a few levels off, and more wrong ones.
     #[arg(long, default_value_t = 1.0)]
     centroid_scale: f64,
+    /// Draw this many anchor sequences (the first with `--seed`, the others with seeds drawn
+    /// from it) and keep the mesh closest to the point cloud the model was given (Chamfer
+    /// distance; a mesh without faces is never kept over one with faces). Needs a
+    /// temperature above 0. Time grows with the count.
+    #[arg(long, default_value_t = 1)]
+    candidates: usize,
     /// burn backend: flex (CPU), ndarray (CPU) or wgpu (GPU), as built.
     #[arg(long, default_value = "flex")]
     backend: String,
@@ -143,6 +149,16 @@ pub fn print_report(r: &serde_json::Value) {
             if g["valid"] == true { "a valid Goldberg polyhedron" } else { "not a valid Goldberg polyhedron" }
         );
     }
+    if r["candidates"].as_u64().is_some_and(|n| n > 1) {
+        let d = r["candidate_cloud_cd"].as_array().and_then(|v| v.get(r["chosen"].as_u64()? as usize)?.as_f64());
+        println!(
+            "kept candidate {} of {} (seed {}): CD {} to the model's point cloud",
+            r["chosen"].as_u64().map_or(0, |c| c + 1),
+            r["candidates"],
+            r["chosen_seed"],
+            d.map_or("- (no candidate has a face)".to_string(), |d| format!("{d:.4}"))
+        );
+    }
     if !r["cd"].is_null() {
         println!("against the input (normalised to [-1, 1]^3): CD {}, HD {}", f("cd"), f("hd"));
     }
@@ -151,6 +167,8 @@ pub fn print_report(r: &serde_json::Value) {
 
 /// Stages I–III on `input` (a mesh, sampled; or a cloud); `name` names it in errors.
 pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
+    ensure!(a.candidates >= 1, "--candidates must be at least 1");
+    ensure!(a.candidates == 1 || a.temperature > 0.0, "--candidates {} needs a temperature above 0 (greedy decoding draws the same sequence every time)", a.candidates);
     ensure!(a.centroid_scale > 0.0 && a.centroid_scale.is_finite(), "--centroid-scale must be a positive number, not {}", a.centroid_scale);
     let dir = model_dir(a.model.as_deref());
     if !dir.join("anchors").is_dir() || !dir.join("links").is_dir() {
@@ -188,24 +206,40 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     };
     let cloud: Vec<f32> = positions.iter().zip(&normals).flat_map(|(p, n)| [p.x, p.y, p.z, n.x, n.y, n.z].map(|v| v as f32)).collect();
 
-    let sampler = SamplerConfig::new().with_seed(a.seed).with_temperature(a.temperature).with_top_k(a.top_k).with_top_p(a.top_p).with_threads(a.threads);
-    let bar = spinner("stage I and II: anchors and their links")?;
-    let p = model.predict(&cloud, a.topology.map(|t| t as f32 / T_MAX), &sampler)?;
-    bar.finish_and_clear();
-
-    let bar = spinner("stage III: faces")?;
-    let start = Instant::now();
     let config = AssemblyConfig {
         arities: a.arities.clone(),
         tolerance: CentroidTolerance::default().scaled(a.centroid_scale),
         ..AssemblyConfig::default()
     };
-    let retrieval = Retrieval::Embeddings { vertices: &p.vertex_embeddings, centroids: &p.centroid_embeddings, dim: p.dim };
-    let assembly = assemble(&AssemblyInput { vertices: &p.vertices, centroids: &p.centroids, retrieval }, &config)?;
-    // Predicted vertices no face uses are dropped (with exact duplicates; nothing is welded).
-    let (unit_mesh, _) = clean(&assembly.mesh, &CleanConfig { weld_tolerance: 0.0 });
-    let stage_3 = start.elapsed().as_secs_f64();
-    bar.finish_and_clear();
+    let seeds = candidate_seeds(a.seed, a.candidates);
+    let (mut best, mut scores, mut seconds) = (None, Vec::with_capacity(seeds.len()), [0.0; 3]);
+    for (i, &seed) in seeds.iter().enumerate() {
+        let which = if seeds.len() > 1 { format!(" (candidate {} of {})", i + 1, seeds.len()) } else { String::new() };
+        let sampler = SamplerConfig::new().with_seed(seed).with_temperature(a.temperature).with_top_k(a.top_k).with_top_p(a.top_p).with_threads(a.threads);
+        let bar = spinner(&format!("stage I and II: anchors and their links{which}"))?;
+        let p = model.predict(&cloud, a.topology.map(|t| t as f32 / T_MAX), &sampler)?;
+        bar.finish_and_clear();
+
+        let bar = spinner(&format!("stage III: faces{which}"))?;
+        let start = Instant::now();
+        let retrieval = Retrieval::Embeddings { vertices: &p.vertex_embeddings, centroids: &p.centroid_embeddings, dim: p.dim };
+        let assembly = assemble(&AssemblyInput { vertices: &p.vertices, centroids: &p.centroids, retrieval }, &config)?;
+        // Predicted vertices no face uses are dropped (with exact duplicates; nothing is welded).
+        let (unit_mesh, _) = clean(&assembly.mesh, &CleanConfig { weld_tolerance: 0.0 });
+        let score = if seeds.len() > 1 { cloud_distance(&unit_mesh, &positions, a.seed)? } else { None };
+        seconds[0] += p.seconds[0];
+        seconds[1] += p.seconds[1];
+        seconds[2] += start.elapsed().as_secs_f64();
+        bar.finish_and_clear();
+        // The first candidate with the smallest distance; one without faces only if all are.
+        let key = score.unwrap_or(f64::INFINITY);
+        if best.as_ref().is_none_or(|b: &(f64, usize, _, _, _)| key < b.0) {
+            best = Some((key, i, p, assembly, unit_mesh));
+        }
+        scores.push(score);
+    }
+    let (_, chosen, p, assembly, unit_mesh) = best.expect("at least one candidate");
+    let stage_3 = seconds[2];
 
     let (cd, hd) = if let Some(unit) = unit_input.as_ref().filter(|_| unit_mesh.n_faces() > 0) {
         let bar = spinner("comparing with the input")?;
@@ -250,8 +284,12 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "recon_rate": assembly.recon_rate,
         "cd": cd,
         "hd": hd,
-        "seconds_stage_1": p.seconds[0],
-        "seconds_stage_2": p.seconds[1],
+        "candidates": seeds.len(),
+        "chosen": chosen,
+        "chosen_seed": seeds[chosen],
+        "candidate_cloud_cd": scores,
+        "seconds_stage_1": seconds[0],
+        "seconds_stage_2": seconds[1],
         "seconds_stage_3": stage_3,
         "goldberg": goldberg,
     });
@@ -260,6 +298,23 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     }
     let anchors = p.vertices.iter().chain(&p.centroids).map(|&q| frame.invert(q)).collect();
     Ok(Output { mesh: frame.invert_mesh(&unit_mesh)?, report, anchors, n_vertices: p.vertices.len() })
+}
+
+/// The sampler seeds of `n` candidates: `seed` itself first (so one candidate is the plain
+/// run), then a stream drawn from it.
+fn candidate_seeds(seed: u64, n: usize) -> Vec<u64> {
+    let mut rng = ql_mesh::Rng::seed_from_u64(seed);
+    std::iter::once(seed).chain(std::iter::repeat_with(|| rng.next_u64())).take(n).collect()
+}
+
+/// Chamfer distance between a candidate mesh (20,000 seeded surface samples) and the points
+/// the encoder was given, both in the model's frame; `None` for a mesh without faces.
+fn cloud_distance(mesh: &PolyMesh, cloud: &[Point3<f64>], seed: u64) -> Result<Option<f64>> {
+    if mesh.n_faces() == 0 {
+        return Ok(None);
+    }
+    let samples = sample_surface(mesh, &SampleConfig { n_points: 20_000, seed }).context("sampling a candidate mesh")?;
+    Ok(Some(ql_eval::point_cloud_distance(&samples.points, cloud)?.cd))
 }
 
 /// The demo's shape, bundled in the binary: a cylinder with quad sides and triangle-fan caps,

@@ -144,6 +144,29 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
         .unwrap();
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--centroid-scale must be a positive number, not 0"), "{}", String::from_utf8_lossy(&bad.stderr));
     assert!(!dir.path().join("y.obj").exists());
+
+    // Three sampled candidates: the one kept is the first closest to the model's cloud, and
+    // its seed is reported; greedy decoding refuses more than one.
+    let (best, best_report) = (dir.path().join("best.obj"), dir.path().join("best.json"));
+    let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", input_path.to_str().unwrap(), "-o", best.to_str().unwrap(), "--model", model.to_str().unwrap()])
+        .args(["--temperature", "1", "--seed", "5", "--candidates", "3", "--json", best_report.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&best_report).unwrap()).unwrap();
+    let scores: Vec<f64> = r["candidate_cloud_cd"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap_or(f64::INFINITY)).collect();
+    assert_eq!((r["candidates"].as_u64(), scores.len()), (Some(3), 3), "{r}");
+    let chosen = r["chosen"].as_u64().unwrap() as usize;
+    assert!(scores.iter().position(|&d| d <= scores[chosen]) == Some(chosen) && scores[chosen].is_finite(), "{r}");
+    assert_eq!(r["chosen_seed"].as_u64() == Some(5), chosen == 0, "{r}");
+    assert!(String::from_utf8_lossy(&run.stdout).contains(&format!("kept candidate {} of 3", chosen + 1)));
+    let greedy = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", input_path.to_str().unwrap(), "-o", dir.path().join("z.obj").to_str().unwrap(), "--model", model.to_str().unwrap()])
+        .args(["--temperature", "0", "--candidates", "2"])
+        .output()
+        .unwrap();
+    assert!(!greedy.status.success() && String::from_utf8_lossy(&greedy.stderr).contains("needs a temperature above 0"), "{}", String::from_utf8_lossy(&greedy.stderr));
 }
 
 #[test]
