@@ -239,6 +239,8 @@ fn loss_csv(log: &[StepRecord]) -> String {
 /// from two runs' checkpoints, weights in half precision unless `--full`.
 fn export(rest: &[String]) -> Result<()> {
     let (mut anchors, mut links, mut out, mut half) = (None, None, None, true);
+    // The decoding settings `quadlink generate` takes from the model folder (`decoding.json`).
+    let mut decoding = serde_json::Map::new();
     let mut it = rest.iter();
     while let Some(flag) = it.next() {
         let mut value = || it.next().map(PathBuf::from).with_context(|| format!("{flag} needs a value"));
@@ -247,10 +249,21 @@ fn export(rest: &[String]) -> Result<()> {
             "--links" => links = Some(value()?),
             "--out" => out = Some(value()?),
             "--full" => half = false,
+            "--temperature" | "--centroid-scale" => {
+                let v = value()?;
+                let x: f64 = v.to_string_lossy().parse().with_context(|| format!("{flag} {}", v.display()))?;
+                ensure!(x.is_finite() && x >= 0.0, "{flag} must be a finite number ≥ 0, not {x}");
+                decoding.insert(flag[2..].replace('-', "_"), json!(x));
+            }
+            "--candidates" => {
+                let v = value()?;
+                let n: usize = v.to_string_lossy().parse().with_context(|| format!("--candidates {}", v.display()))?;
+                decoding.insert("candidates".into(), json!(n));
+            }
             other => bail!("unknown option `{other}`"),
         }
     }
-    let usage = "usage: train export --anchors RUN_A --links RUN_L --out MODEL [--full]";
+    let usage = "usage: train export --anchors RUN_A --links RUN_L --out MODEL [--full] [--temperature T] [--candidates N] [--centroid-scale F]";
     let (anchors, links, out) = (anchors.context(usage)?, links.context(usage)?, out.context(usage)?);
     let device = Backend::Flex.device()?;
     for (run, kind, name) in [(&anchors, ModelKind::Anchors, "anchors"), (&links, ModelKind::Links, "links")] {
@@ -261,7 +274,15 @@ fn export(rest: &[String]) -> Result<()> {
             }
         }
     }
-    println!("{}", json!({ "model": out.display().to_string(), "half_precision": half }));
+    let decoding_path = out.join("decoding.json");
+    if decoding.is_empty() {
+        if decoding_path.exists() {
+            std::fs::remove_file(&decoding_path).with_context(|| format!("removing the old {}", decoding_path.display()))?;
+        }
+    } else {
+        write_atomically(&decoding_path, &format!("{}\n", serde_json::to_string_pretty(&decoding)?))?;
+    }
+    println!("{}", json!({ "model": out.display().to_string(), "half_precision": half, "decoding": decoding }));
     Ok(())
 }
 

@@ -1,4 +1,4 @@
-//! `cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--limit N]
+//! `cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N]
 //! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--section KEY] [--release] [--no-docs]`: the paper's Table 1 columns for a
 //! model on a dataset's test split (or, with `--split train`, on what it was trained on).
 //!
@@ -34,15 +34,16 @@ use serde_json::Value;
 
 use crate::bench::{machine, root, target_dir, update_doc_section};
 
-const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--section KEY] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
+const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--section KEY] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
-    let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, "0".to_string(), false, true);
+    let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, None, false, true);
     let mut split = "test".to_string();
     let mut ablation = false;
     let mut section = None;
-    let mut centroid_scale = "1".to_string();
-    let mut candidates = "1".to_string();
+    // Decoding settings given here override the model's `decoding.json`.
+    let (mut centroid_scale, mut candidates) = (None, None);
+    let mut skip = 0usize;
     let (mut tokenisation, mut target, mut max_epochs) = (false, 0.1f64, 200usize);
     let mut it = args.iter();
     while let Some(&flag) = it.next() {
@@ -53,10 +54,11 @@ pub fn run(args: &[&str]) -> Result<()> {
             "--data" => data = Some(PathBuf::from(value()?)),
             "--out" => out = Some(PathBuf::from(value()?)),
             "--limit" => limit = Some(value()?.parse::<usize>().context("--limit")?),
+            "--skip" => skip = value()?.parse().context("--skip")?,
             "--seed" => seed = value()?.parse().context("--seed")?,
-            "--temperature" => temperature = value()?.to_string(),
-            "--centroid-scale" => centroid_scale = value()?.to_string(),
-            "--candidates" => candidates = value()?.to_string(),
+            "--temperature" => temperature = Some(value()?.to_string()),
+            "--centroid-scale" => centroid_scale = Some(value()?.to_string()),
+            "--candidates" => candidates = Some(value()?.to_string()),
             "--release" => release = true,
             "--split" => split = value()?.to_string(),
             "--ablation" => ablation = true,
@@ -78,8 +80,12 @@ pub fn run(args: &[&str]) -> Result<()> {
     ensure!(split == "test" || split == "train", "--split is test or train, not `{split}`");
     let out = out.unwrap_or_else(|| root().join("runs/eval").join(format!("{name}-{split}")));
     let rows = split_rows(&data, &split)?;
-    let rows: Vec<_> = rows.into_iter().take(limit.unwrap_or(usize::MAX)).collect();
+    let rows: Vec<_> = rows.into_iter().skip(skip).take(limit.unwrap_or(usize::MAX)).collect();
     ensure!(!rows.is_empty(), "{}: no `{split}` rows", data.display());
+    // A model folder without decoding settings is decoded greedily, as this command always did.
+    if temperature.is_none() && !model.join("decoding.json").exists() {
+        temperature = Some("0".into());
+    }
 
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let build: &[&str] = if release { &["build", "--release", "-p", "ql-cli", "--bin", "quadlink"] } else { &["test", "--workspace", "--no-run"] };
@@ -103,7 +109,12 @@ pub fn run(args: &[&str]) -> Result<()> {
         }
         let mut cmd = Command::new(&bin);
         cmd.arg("generate").arg(&row.file).arg("-o").arg(&pred).arg("--model").arg(&model);
-        cmd.args(["--seed", &seed.to_string(), "--temperature", &temperature, "--centroid-scale", &centroid_scale, "--candidates", &candidates]).arg("--json").arg(&report);
+        cmd.args(["--seed", &seed.to_string()]).arg("--json").arg(&report);
+        for (flag, v) in [("--temperature", &temperature), ("--centroid-scale", &centroid_scale), ("--candidates", &candidates)] {
+            if let Some(v) = v {
+                cmd.args([flag, v]);
+            }
+        }
         if let Some(t) = row.topology {
             cmd.args(["--topology", &t.to_string(), "--arities", "6,5"]);
         }
@@ -189,10 +200,16 @@ pub fn run(args: &[&str]) -> Result<()> {
         }
     }
     let command = format!("cargo xtask eval {}", args.join(" "));
+    // As `generate` resolved them (options, else the model's `decoding.json`), from its report.
+    let r0 = &reports[0];
+    let decoding = format!(
+        "temperature {}, {} candidate(s) kept by Chamfer distance to the encoder's cloud, centroid tolerance ×{}",
+        r0["temperature"], r0["candidates"], r0["centroid_scale"]
+    );
     let body = format!(
         "Model `{}`, {split} split of `{}` ({} shapes{}). {failed} of {} outputs had no face (no CD, HD, IoU for them; they count as failures, not as zeros); \
          {quad_dominant} of {} reach QR ≥ 0.7. Metrics in each reference mesh's [-1, 1]^3 frame, 100,000 samples, IoU on 128³ (`quadlink eval`). \
-         Sampling: seed {seed}, temperature {temperature}. Machine: {}. Command: `{command}`.\n\n{md}{goldberg_md}\n",
+         Decoding: seed {seed}, {decoding}. Machine: {}. Command: `{command}`.\n\n{md}{goldberg_md}\n",
         model.display(),
         data.display(),
         rows.len(),
@@ -219,7 +236,7 @@ fn table2(bin: &Path, model: &Path, data: &Path, name: &str, split: &str, rows: 
     let mut md = String::from("| retrieval | variant | recon_sec (mean) | recon_rate | face accuracy | CD | HD |\n|---|---|---|---|---|---|---|\n");
     for retrieval in ["euclidean", "model"] {
         for (k, (variant, flags)) in variants.iter().enumerate() {
-            let mut sums = [0.0f64; 5];
+            let (mut sums, mut empty) = ([0.0f64; 5], 0usize);
             for row in rows {
                 let (mesh, report, eval) = (dir.join(format!("{}-{retrieval}-{k}.obj", row.id)), dir.join(format!("{}-{retrieval}-{k}.json", row.id)), dir.join(format!("{}-{retrieval}-{k}-eval.json", row.id)));
                 for f in [&mesh, &report, &eval] {
@@ -238,21 +255,40 @@ fn table2(bin: &Path, model: &Path, data: &Path, name: &str, split: &str, rows: 
                 let run = cmd.output()?;
                 ensure!(run.status.success(), "quadlink reassemble {} failed: {}", row.id, String::from_utf8_lossy(&run.stderr));
                 let r: Value = serde_json::from_str(&std::fs::read_to_string(&report)?)?;
+                for (i, v) in [&r["seconds"], &r["recon_rate"], &r["face_accuracy"]].into_iter().enumerate() {
+                    sums[i] += v.as_f64().unwrap_or(f64::NAN);
+                }
+                // No face passed: recon_rate and face accuracy count it as 0; CD and HD have
+                // nothing to measure, so their means are over the shapes with faces.
+                if r["faces"].as_u64() == Some(0) {
+                    empty += 1;
+                    continue;
+                }
                 let run = Command::new(bin).arg("eval").arg(&mesh).arg("--gt").arg(&row.file).args(["--iou-res", "32", "--json"]).arg(&eval).output()?;
                 ensure!(run.status.success(), "quadlink eval {} failed: {}", row.id, String::from_utf8_lossy(&run.stderr));
                 let e: Value = serde_json::from_str(&std::fs::read_to_string(&eval)?)?;
-                for (i, v) in [&r["seconds"], &r["recon_rate"], &r["face_accuracy"], &e["cd"], &e["hd"]].into_iter().enumerate() {
-                    sums[i] += v.as_f64().unwrap_or(f64::NAN);
+                for (i, v) in [&e["cd"], &e["hd"]].into_iter().enumerate() {
+                    sums[3 + i] += v.as_f64().unwrap_or(f64::NAN);
                 }
             }
             let n = rows.len() as f64;
-            writeln!(md, "| {retrieval} | {variant} | {:.4} | {:.4} | {:.4} | {:.5} | {:.5} |", sums[0] / n, sums[1] / n, sums[2] / n, sums[3] / n, sums[4] / n)?;
+            let with_faces = (rows.len() - empty) as f64;
+            let note = if empty > 0 { format!(" ({empty} without a face)") } else { String::new() };
+            writeln!(
+                md,
+                "| {retrieval} | {variant} | {:.4} | {:.4} | {:.4} | {:.5}{note} | {:.5} |",
+                sums[0] / n,
+                sums[1] / n,
+                sums[2] / n,
+                sums[3] / with_faces,
+                sums[4] / with_faces
+            )?;
         }
     }
     let body = format!(
         "Means over the {} shapes of the {split} split of `{}`. Anchors are each shape's own vertices and face centroids in its [-1, 1]^3 frame; \
          \"model\" retrieves in the learned Stage II embedding of `{}` (its link encoder sees a seeded surface sample of the shape, as many points as it was trained with), \
-         \"euclidean\" by position. CD / HD against the shape with 100k samples. Machine: {}. Command: `{command}`.\n\n{md}\n",
+         \"euclidean\" by position. CD / HD against the shape with 100k samples, over the shapes with at least one face. Machine: {}. Command: `{command}`.\n\n{md}\n",
         rows.len(),
         data.display(),
         model.display(),

@@ -48,9 +48,10 @@ pub struct Options {
     /// Seed of the surface sample and of the token draws.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Softmax temperature of the anchor tokens (0: greedy).
-    #[arg(long, default_value_t = 0.5)]
-    temperature: f64,
+    /// Softmax temperature of the anchor tokens (0: greedy); default: the model's
+    /// `decoding.json`, else 0.5.
+    #[arg(long)]
+    temperature: Option<f64>,
     /// Tokens kept by top-k filtering (0 keeps all).
     #[arg(long, default_value_t = 20)]
     top_k: usize,
@@ -65,15 +66,17 @@ pub struct Options {
     arities: Vec<usize>,
     /// Factor on Stage III's centroid tolerances (the paper's 5e-3 for triangles and 2e-3 for
     /// larger faces, about one quantisation level): more than 1 admits faces from anchors
-    /// that a small model places a few levels off, and more wrong ones.
-    #[arg(long, default_value_t = 1.0)]
-    centroid_scale: f64,
+    /// that a small model places a few levels off, and more wrong ones. Default: the model's
+    /// `decoding.json`, else 1.
+    #[arg(long)]
+    centroid_scale: Option<f64>,
     /// Draw this many anchor sequences (the first with `--seed`, the others with seeds drawn
     /// from it) and keep the mesh closest to the point cloud the model was given (Chamfer
     /// distance; a mesh without faces is never kept over one with faces). Needs a
-    /// temperature above 0. Time grows with the count.
-    #[arg(long, default_value_t = 1)]
-    candidates: usize,
+    /// temperature above 0. Time grows with the count. Default: the model's `decoding.json`,
+    /// else 1.
+    #[arg(long)]
+    candidates: Option<usize>,
     /// burn backend: flex (CPU), ndarray (CPU) or wgpu (GPU), as built.
     #[arg(long, default_value = "flex")]
     backend: String,
@@ -167,9 +170,6 @@ pub fn print_report(r: &serde_json::Value) {
 
 /// Stages I–III on `input` (a mesh, sampled; or a cloud); `name` names it in errors.
 pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
-    ensure!(a.candidates >= 1, "--candidates must be at least 1");
-    ensure!(a.candidates == 1 || a.temperature > 0.0, "--candidates {} needs a temperature above 0 (greedy decoding draws the same sequence every time)", a.candidates);
-    ensure!(a.centroid_scale > 0.0 && a.centroid_scale.is_finite(), "--centroid-scale must be a positive number, not {}", a.centroid_scale);
     let dir = model_dir(a.model.as_deref());
     if !dir.join("anchors").is_dir() || !dir.join("links").is_dir() {
         bail!(
@@ -177,6 +177,8 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
             dir.display()
         );
     }
+    let d = Decoding::of_model(&dir)?.overridden(a);
+    d.check().map_err(|e| anyhow::anyhow!("{e} (from the options or {})", dir.join(DECODING_FILE).display()))?;
     let backend = Backend::from_name(&a.backend)?;
     let device = backend.device()?;
     let bar = spinner("loading the model")?;
@@ -208,14 +210,14 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
 
     let config = AssemblyConfig {
         arities: a.arities.clone(),
-        tolerance: CentroidTolerance::default().scaled(a.centroid_scale),
+        tolerance: CentroidTolerance::default().scaled(d.centroid_scale),
         ..AssemblyConfig::default()
     };
-    let seeds = candidate_seeds(a.seed, a.candidates);
-    let (mut best, mut scores, mut seconds) = (None, Vec::with_capacity(seeds.len()), [0.0; 3]);
+    let seeds = candidate_seeds(a.seed, d.candidates);
+    let (mut best, mut scores, mut quad_ratios, mut seconds) = (None, Vec::with_capacity(seeds.len()), Vec::with_capacity(seeds.len()), [0.0; 3]);
     for (i, &seed) in seeds.iter().enumerate() {
         let which = if seeds.len() > 1 { format!(" (candidate {} of {})", i + 1, seeds.len()) } else { String::new() };
-        let sampler = SamplerConfig::new().with_seed(seed).with_temperature(a.temperature).with_top_k(a.top_k).with_top_p(a.top_p).with_threads(a.threads);
+        let sampler = SamplerConfig::new().with_seed(seed).with_temperature(d.temperature).with_top_k(a.top_k).with_top_p(a.top_p).with_threads(a.threads);
         let bar = spinner(&format!("stage I and II: anchors and their links{which}"))?;
         let p = model.predict(&cloud, a.topology.map(|t| t as f32 / T_MAX), &sampler)?;
         bar.finish_and_clear();
@@ -226,6 +228,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         let assembly = assemble(&AssemblyInput { vertices: &p.vertices, centroids: &p.centroids, retrieval }, &config)?;
         // Predicted vertices no face uses are dropped (with exact duplicates; nothing is welded).
         let (unit_mesh, _) = clean(&assembly.mesh, &CleanConfig { weld_tolerance: 0.0 });
+        quad_ratios.push(mesh_stats(&unit_mesh).quad_ratio);
         let score = if seeds.len() > 1 { cloud_distance(&unit_mesh, &positions, a.seed)? } else { None };
         seconds[0] += p.seconds[0];
         seconds[1] += p.seconds[1];
@@ -270,8 +273,8 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "input": name,
         "model": std::fs::canonicalize(&dir).unwrap_or_else(|_| dir.clone()).display().to_string(),
         "seed": a.seed,
-        "temperature": a.temperature,
-        "centroid_scale": a.centroid_scale,
+        "temperature": d.temperature,
+        "centroid_scale": d.centroid_scale,
         "tokens": p.generated.tokens.len(),
         "finished": p.generated.finished,
         "vertices": p.vertices.len(),
@@ -288,6 +291,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "chosen": chosen,
         "chosen_seed": seeds[chosen],
         "candidate_cloud_cd": scores,
+        "candidate_quad_ratio": quad_ratios,
         "seconds_stage_1": seconds[0],
         "seconds_stage_2": seconds[1],
         "seconds_stage_3": stage_3,
@@ -298,6 +302,64 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     }
     let anchors = p.vertices.iter().chain(&p.centroids).map(|&q| frame.invert(q)).collect();
     Ok(Output { mesh: frame.invert_mesh(&unit_mesh)?, report, anchors, n_vertices: p.vertices.len() })
+}
+
+/// The file in a model folder with the decoding settings the model was evaluated with.
+pub const DECODING_FILE: &str = "decoding.json";
+
+/// Decoding settings: the built-in defaults, a model folder's `decoding.json`, and the
+/// command-line options, each overriding the one before.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Decoding {
+    /// Softmax temperature of the anchor tokens (0: greedy).
+    pub temperature: f64,
+    /// Anchor sequences drawn; the mesh closest to the encoder's cloud is kept.
+    pub candidates: usize,
+    /// Factor on Stage III's centroid tolerances.
+    pub centroid_scale: f64,
+}
+
+impl Default for Decoding {
+    fn default() -> Self {
+        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0 }
+    }
+}
+
+impl Decoding {
+    /// The settings of the model in `dir`: its `decoding.json`, or the defaults without one.
+    pub fn of_model(dir: &Path) -> Result<Self> {
+        let path = dir.join(DECODING_FILE);
+        match std::fs::read_to_string(&path) {
+            Ok(text) => serde_json::from_str(&text).with_context(|| format!("{}: not a decoding file", path.display())),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Self::default()),
+            Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+        }
+    }
+
+    fn overridden(mut self, a: &Options) -> Self {
+        self.temperature = a.temperature.unwrap_or(self.temperature);
+        self.candidates = a.candidates.unwrap_or(self.candidates);
+        self.centroid_scale = a.centroid_scale.unwrap_or(self.centroid_scale);
+        self
+    }
+
+    /// Why these settings cannot be used, if they cannot.
+    pub fn check(&self) -> Result<(), String> {
+        if !(self.temperature >= 0.0 && self.temperature.is_finite()) {
+            return Err(format!("the temperature must be a finite number ≥ 0, not {}", self.temperature));
+        }
+        if self.candidates == 0 {
+            return Err("--candidates must be at least 1".into());
+        }
+        if self.candidates > 1 && self.temperature == 0.0 {
+            return Err(format!("--candidates {} needs a temperature above 0 (greedy decoding draws the same sequence every time)", self.candidates));
+        }
+        if !(self.centroid_scale > 0.0 && self.centroid_scale.is_finite()) {
+            return Err(format!("--centroid-scale must be a positive number, not {}", self.centroid_scale));
+        }
+        Ok(())
+    }
 }
 
 /// The sampler seeds of `n` candidates: `seed` itself first (so one candidate is the plain
@@ -317,10 +379,9 @@ fn cloud_distance(mesh: &PolyMesh, cloud: &[Point3<f64>], seed: u64) -> Result<O
     Ok(Some(ql_eval::point_cloud_distance(&samples.points, cloud)?.cd))
 }
 
-/// The demo's shape, bundled in the binary: a cylinder with quad sides and triangle-fan caps,
-/// one of the 10 shapes the shipped model was trained on (`docs/MODEL.md`; CC0). The shipped
-/// model is too small and too briefly trained to generalise, so a held-out shape would show
-/// the model's limits rather than the pipeline (`docs/RESULTS.md` measures both).
+/// The demo's shape, bundled in the binary: a cylinder with quad sides and triangle-fan caps
+/// (CC0), one of the 47,476 training shapes of the shipped model (`docs/MODEL.md`).
+/// `docs/RESULTS.md` measures the model on shapes it has not seen.
 const DEMO_SHAPE: &str = include_str!("../assets/demo.obj");
 
 /// Arguments of `quadlink demo`.
