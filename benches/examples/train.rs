@@ -273,6 +273,14 @@ fn export(rest: &[String]) -> Result<()> {
                 std::fs::copy(run.join(file), out.join(name).join(file)).with_context(|| format!("copying {}", run.join(file).display()))?;
             }
         }
+        // The per-step log is `loss.csv` beside it; kept in `checkpoint.json` as well it would
+        // double a long run's export (4 MB of JSON for 29,000 steps).
+        let meta_path = out.join(name).join("checkpoint.json");
+        if out.join(name).join("loss.csv").exists() {
+            let mut meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&meta_path)?).with_context(|| format!("reading {}", meta_path.display()))?;
+            meta["log"] = json!([]);
+            write_atomically(&meta_path, &serde_json::to_string(&meta)?)?;
+        }
     }
     let decoding_path = out.join("decoding.json");
     if decoding.is_empty() {
