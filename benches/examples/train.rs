@@ -277,7 +277,7 @@ fn export(rest: &[String]) -> Result<()> {
         // double a long run's export (4 MB of JSON for 29,000 steps).
         let meta_path = out.join(name).join("checkpoint.json");
         if out.join(name).join("loss.csv").exists() {
-            let mut meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&meta_path)?).with_context(|| format!("reading {}", meta_path.display()))?;
+            let mut meta: Value = serde_json::from_str(&std::fs::read_to_string(&meta_path)?).with_context(|| format!("reading {}", meta_path.display()))?;
             meta["log"] = json!([]);
             write_atomically(&meta_path, &serde_json::to_string(&meta)?)?;
         }
