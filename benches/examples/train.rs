@@ -252,7 +252,6 @@ fn export(rest: &[String]) -> Result<()> {
             "--temperature" | "--centroid-scale" => {
                 let v = value()?;
                 let x: f64 = v.to_string_lossy().parse().with_context(|| format!("{flag} {}", v.display()))?;
-                ensure!(x.is_finite() && x >= 0.0, "{flag} must be a finite number ≥ 0, not {x}");
                 decoding.insert(flag[2..].replace('-', "_"), json!(x));
             }
             "--candidates" => {
@@ -264,6 +263,14 @@ fn export(rest: &[String]) -> Result<()> {
         }
     }
     let usage = "usage: train export --anchors RUN_A --links RUN_L --out MODEL [--full] [--temperature T] [--candidates N] [--centroid-scale F]";
+    // The rules `quadlink generate` applies to these settings (`Decoding::check`), so that an
+    // export never writes a `decoding.json` that generate refuses.
+    let get = |k: &str| decoding.get(k).and_then(Value::as_f64);
+    let (temperature, candidates, scale) = (get("temperature").unwrap_or(0.5), get("candidates").unwrap_or(1.0), get("centroid_scale").unwrap_or(1.0));
+    ensure!(temperature.is_finite() && temperature >= 0.0, "--temperature must be a finite number ≥ 0, not {temperature}");
+    ensure!(candidates >= 1.0, "--candidates must be at least 1");
+    ensure!(candidates == 1.0 || temperature > 0.0, "--candidates {candidates} needs a temperature above 0 (greedy decoding draws the same sequence every time)");
+    ensure!(scale.is_finite() && scale > 0.0, "--centroid-scale must be a positive number, not {scale}");
     let (anchors, links, out) = (anchors.context(usage)?, links.context(usage)?, out.context(usage)?);
     let device = Backend::Flex.device()?;
     for (run, kind, name) in [(&anchors, ModelKind::Anchors, "anchors"), (&links, ModelKind::Links, "links")] {
