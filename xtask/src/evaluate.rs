@@ -1,5 +1,5 @@
 //! `cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N]
-//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--section KEY] [--release] [--no-docs]`: the paper's Table 1 columns for a
+//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--section KEY] [--release] [--no-docs]`: the paper's Table 1 columns for a
 //! model on a dataset's test split (or, with `--split train`, on what it was trained on).
 //!
 //! For every row of the split of `DIR/manifest.tsv`, `quadlink generate` makes a mesh from the test
@@ -34,7 +34,7 @@ use serde_json::Value;
 
 use crate::bench::{machine, root, target_dir, update_doc_section};
 
-const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--section KEY] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
+const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--section KEY] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
     let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, None, false, true);
@@ -42,7 +42,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let mut ablation = false;
     let mut section = None;
     // Decoding settings given here override the model's `decoding.json`.
-    let (mut centroid_scale, mut candidates) = (None, None);
+    let (mut centroid_scale, mut candidates, mut surface_radius) = (None, None, None);
     let mut skip = 0usize;
     let (mut tokenisation, mut target, mut max_epochs) = (false, 0.1f64, 200usize);
     let mut it = args.iter();
@@ -59,6 +59,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             "--temperature" => temperature = Some(value()?.to_string()),
             "--centroid-scale" => centroid_scale = Some(value()?.to_string()),
             "--candidates" => candidates = Some(value()?.to_string()),
+            "--surface-radius" => surface_radius = Some(value()?.to_string()),
             "--release" => release = true,
             "--split" => split = value()?.to_string(),
             "--ablation" => ablation = true,
@@ -110,7 +111,7 @@ pub fn run(args: &[&str]) -> Result<()> {
         let mut cmd = Command::new(&bin);
         cmd.arg("generate").arg(&row.file).arg("-o").arg(&pred).arg("--model").arg(&model);
         cmd.args(["--seed", &seed.to_string()]).arg("--json").arg(&report);
-        for (flag, v) in [("--temperature", &temperature), ("--centroid-scale", &centroid_scale), ("--candidates", &candidates)] {
+        for (flag, v) in [("--temperature", &temperature), ("--centroid-scale", &centroid_scale), ("--candidates", &candidates), ("--surface-radius", &surface_radius)] {
             if let Some(v) = v {
                 cmd.args([flag, v]);
             }
@@ -203,8 +204,12 @@ pub fn run(args: &[&str]) -> Result<()> {
     // As `generate` resolved them (options, else the model's `decoding.json`), from its report.
     let r0 = &reports[0];
     let decoding = format!(
-        "temperature {}, {} candidate(s) kept by Chamfer distance to the encoder's cloud, centroid tolerance ×{}",
-        r0["temperature"], r0["candidates"], r0["centroid_scale"]
+        "temperature {}, {} candidate(s) kept by Chamfer distance to the encoder's cloud, centroid tolerance ×{}{}",
+        r0["temperature"], r0["candidates"], r0["centroid_scale"],
+        match r0["surface_radius"].as_u64() {
+            Some(r) if r > 0 => format!(", vertices kept within {r} levels of the cloud (surface guide)"),
+            _ => String::new(),
+        }
     );
     let body = format!(
         "Model `{}`, {split} split of `{}` ({} shapes{}). {failed} of {} outputs had no face (no CD, HD, IoU for them; they count as failures, not as zeros); \

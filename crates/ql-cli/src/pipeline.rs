@@ -77,6 +77,12 @@ pub struct Options {
     /// else 1.
     #[arg(long)]
     candidates: Option<usize>,
+    /// Keep each sampled vertex within this many quantisation levels (of 1024 across the
+    /// model's [-1, 1]^3 frame), on every axis, of a point of the cloud the model was given;
+    /// centroids stay free. 0 turns it off (the paper). Not in the paper: for a model whose
+    /// vertices land off the surface. Default: the model's `decoding.json`, else 0.
+    #[arg(long)]
+    surface_radius: Option<u16>,
     /// burn backend: flex (CPU), ndarray (CPU) or wgpu (GPU), as built.
     #[arg(long, default_value = "flex")]
     backend: String,
@@ -217,7 +223,8 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let (mut best, mut scores, mut quad_ratios, mut seconds) = (None, Vec::with_capacity(seeds.len()), Vec::with_capacity(seeds.len()), [0.0; 3]);
     for (i, &seed) in seeds.iter().enumerate() {
         let which = if seeds.len() > 1 { format!(" (candidate {} of {})", i + 1, seeds.len()) } else { String::new() };
-        let sampler = SamplerConfig::new().with_seed(seed).with_temperature(d.temperature).with_top_k(a.top_k).with_top_p(a.top_p).with_threads(a.threads);
+        let sampler = SamplerConfig::new().with_seed(seed).with_temperature(d.temperature).with_top_k(a.top_k).with_top_p(a.top_p).with_threads(a.threads)
+            .with_surface_radius((d.surface_radius > 0).then_some(d.surface_radius));
         let bar = spinner(&format!("stage I and II: anchors and their links{which}"))?;
         let p = model.predict(&cloud, a.topology.map(|t| t as f32 / T_MAX), &sampler)?;
         bar.finish_and_clear();
@@ -275,6 +282,8 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "seed": a.seed,
         "temperature": d.temperature,
         "centroid_scale": d.centroid_scale,
+        "surface_radius": d.surface_radius,
+        "guide_fallbacks": p.generated.guide_fallbacks,
         "tokens": p.generated.tokens.len(),
         "finished": p.generated.finished,
         "vertices": p.vertices.len(),
@@ -318,11 +327,13 @@ pub struct Decoding {
     pub candidates: usize,
     /// Factor on Stage III's centroid tolerances.
     pub centroid_scale: f64,
+    /// Radius of the surface guide in quantisation levels; 0: no guide.
+    pub surface_radius: u16,
 }
 
 impl Default for Decoding {
     fn default() -> Self {
-        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0 }
+        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0, surface_radius: 0 }
     }
 }
 
@@ -341,6 +352,7 @@ impl Decoding {
         self.temperature = a.temperature.unwrap_or(self.temperature);
         self.candidates = a.candidates.unwrap_or(self.candidates);
         self.centroid_scale = a.centroid_scale.unwrap_or(self.centroid_scale);
+        self.surface_radius = a.surface_radius.unwrap_or(self.surface_radius);
         self
     }
 
@@ -357,6 +369,9 @@ impl Decoding {
         }
         if !(self.centroid_scale > 0.0 && self.centroid_scale.is_finite()) {
             return Err(format!("--centroid-scale must be a positive number, not {}", self.centroid_scale));
+        }
+        if u32::from(self.surface_radius) >= ql_mesh::LEVELS {
+            return Err(format!("--surface-radius must be below {} levels, not {}", ql_mesh::LEVELS, self.surface_radius));
         }
         Ok(())
     }

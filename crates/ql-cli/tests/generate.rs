@@ -189,6 +189,13 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     assert_eq!((r["temperature"].as_f64(), r["candidates"].as_u64(), r["centroid_scale"].as_f64(), r["quads"].as_u64()), (Some(0.0), Some(1), Some(2.0), Some(10)), "{r}");
     let (r, err) = with_file(r#"{"temperature": 0, "centroid_scale": 2}"#, &["--centroid-scale", "3"]);
     assert_eq!(r.unwrap_or_else(|| panic!("{err}"))["centroid_scale"].as_f64(), Some(3.0));
+    let (r, err) = with_file(r#"{"temperature": 0, "surface_radius": 40}"#, &[]);
+    let r = r.unwrap_or_else(|| panic!("{err}"));
+    assert!(r["surface_radius"].as_u64() == Some(40) && r["guide_fallbacks"].is_u64(), "{r}");
+    let (r, err) = with_file(r#"{"temperature": 0, "surface_radius": 40}"#, &["--surface-radius", "0"]);
+    assert_eq!(r.unwrap_or_else(|| panic!("{err}"))["guide_fallbacks"].as_u64(), Some(0));
+    let (r, err) = with_file(r#"{"surface_radius": 1024}"#, &[]);
+    assert!(r.is_none() && err.contains("--surface-radius must be below 1024 levels, not 1024") && err.contains("decoding.json"), "{err}");
     let (r, err) = with_file(r#"{"candidates": 0}"#, &[]);
     assert!(r.is_none() && err.contains("--candidates must be at least 1") && err.contains("decoding.json"), "{err}");
     let (r, err) = with_file(r#"{"temperatur": 0.5}"#, &[]);

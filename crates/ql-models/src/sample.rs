@@ -6,7 +6,9 @@
 //! whose mass reaches `top_p`; one token is drawn from the renormalised remainder with a seeded
 //! [`Rng`]. Temperature 0 is greedy decoding (the largest allowed logit). The forced `<pad>`s
 //! after `<sep>` are fed without a draw. Decoding stops at `<eos>`; the grammar's point limit
-//! (derived from `max_tokens`) makes the model close the sequence before the limit.
+//! (derived from `max_tokens`) makes the model close the sequence before the limit. With
+//! [`SamplerConfig::surface_radius`] a [`SurfaceGuide`] over the input cloud narrows the mask
+//! of vertex coordinates further.
 //!
 //! Three decoders give the same logits ([`DecodePath`]): the host decoder (the default and the
 //! fastest on CPU), the KV-cached tensor step on the model's device, and a full forward pass
@@ -19,7 +21,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use ql_mesh::Rng;
-use ql_token::{Anchors, Grammar, Vocab, decode};
+use ql_token::{Anchors, Grammar, Guided, SurfaceGuide, Vocab, decode};
 
 use crate::data::unframe;
 use crate::hourglass::DecodeState;
@@ -62,6 +64,9 @@ pub struct SamplerConfig {
     /// [`LANES`](crate::host::LANES); the tokens are the same for every count.
     #[config(default = 0)]
     pub threads: usize,
+    /// Keep sampled vertices within this many quantisation levels, on every axis, of a point
+    /// of the input cloud ([`SurfaceGuide`]; not in the paper). `None` leaves them free.
+    pub surface_radius: Option<u16>,
 }
 
 impl SamplerConfig {
@@ -84,6 +89,9 @@ pub struct Generated {
     pub finished: bool,
     /// Wall seconds of decoding (after the encoder).
     pub seconds: f64,
+    /// Vertex coordinates drawn with the grammar's mask alone because the surface guide would
+    /// have allowed none of them ([`Guided::Fallback`]); 0 without a guide.
+    pub guide_fallbacks: usize,
 }
 
 /// Chooses the next token from `logits` under `allowed` (see the module docs).
@@ -178,6 +186,11 @@ pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, voca
     let context = model.context(cloud, topology);
     let start = Instant::now();
     let mut grammar = Grammar::new(vocab, max_points);
+    let guide = config.surface_radius.map(|r| {
+        let cloud: Vec<_> = points.chunks_exact(6).map(|p| ql_mesh::nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))).collect();
+        SurfaceGuide::new(&cloud, r)
+    });
+    let mut guide_fallbacks = 0;
     let mut rng = Rng::seed_from_u64(config.seed);
     let mut decoder = match config.decoder {
         DecodePath::Host => {
@@ -201,6 +214,9 @@ pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, voca
             allowed.fill(false);
         } else {
             grammar.mask(&mut allowed);
+            if guide.as_ref().is_some_and(|g| g.restrict(&grammar, &mut allowed) == Guided::Fallback) {
+                guide_fallbacks += 1;
+            }
         }
         let logits = match &mut decoder {
             Decoder::Host(host, state) => Logits::Host(host.step_masked(last, Some(&allowed), state)?),
@@ -237,5 +253,5 @@ pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, voca
     }
     let ids = unframe(&tokens, vocab);
     let anchors = decode(&ids, vocab)?;
-    Ok(Generated { tokens, ids, anchors, finished, seconds: start.elapsed().as_secs_f64() })
+    Ok(Generated { tokens, ids, anchors, finished, seconds: start.elapsed().as_secs_f64(), guide_fallbacks })
 }

@@ -411,6 +411,30 @@ fn sampling_obeys_the_grammar_and_the_seed() {
 use ql_models::Generated;
 
 #[test]
+fn the_surface_guide_keeps_sampled_vertices_near_the_cloud() {
+    let vocab = Vocab::default();
+    let device = device();
+    let model = init_seeded(&device, 9, || small_config(vocab).init(&device));
+    let points = random_points(64, 8);
+    let radius = 8;
+    let cloud: Vec<[u16; 3]> = points.chunks_exact(6).map(|p| {
+        let q = |v: f32| ql_mesh::quantize(f64::from(v), ql_token::LEVELS) as u16;
+        [q(p[2]), q(p[1]), q(p[0])]
+    }).collect();
+    let far = |g: &Generated| g.anchors.vertices.iter().filter(|v| !cloud.iter().any(|c| c.iter().zip(v.zyx()).all(|(&a, b)| a.abs_diff(b) <= radius))).count();
+    let config = SamplerConfig::new().with_seed(4).with_max_tokens(Some(200));
+    let free = generate(&model, &points, None, vocab, &config, &device).expect("decodes");
+    let guided = generate(&model, &points, None, vocab, &config.clone().with_surface_radius(Some(radius)), &device).expect("decodes");
+    assert!(free.anchors.vertices.len() >= 5 && far(&free) > free.anchors.vertices.len() / 2, "unguided, an untrained model's vertices are anywhere: {} of {} far", far(&free), free.anchors.vertices.len());
+    assert!(guided.anchors.vertices.len() >= 5 && guided.finished, "{} vertices", guided.anchors.vertices.len());
+    // A fallback draw can leave at most its own vertex off the cloud.
+    assert!(far(&guided) <= guided.guide_fallbacks, "{} far vertices, {} fallbacks", far(&guided), guided.guide_fallbacks);
+    assert_eq!(free.guide_fallbacks, 0);
+    let again = generate(&model, &points, None, vocab, &config.clone().with_surface_radius(Some(radius)), &device).expect("decodes");
+    assert_eq!(guided, Generated { seconds: guided.seconds, ..again });
+}
+
+#[test]
 fn topology_conditioning_and_sampled_queries_shape_the_context() {
     let vocab = Vocab::default();
     let device = device();

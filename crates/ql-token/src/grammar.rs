@@ -80,6 +80,24 @@ impl Grammar {
         self.n_tokens
     }
 
+    /// The coordinates of the point being written, in sequence order (z, y, x): empty between
+    /// points, then one value per accepted coordinate.
+    pub fn partial_point(&self) -> &[u16] {
+        &self.cur[..self.pos]
+    }
+
+    /// Whether the next coordinate token may belong to a vertex: at the start of a point, when
+    /// a vertex may start now; inside a point, when that point is a vertex.
+    pub fn next_may_be_vertex(&self) -> bool {
+        if self.finished {
+            false
+        } else if self.pos == 0 {
+            self.n_points < self.max_points && self.start_kinds().contains(&PointKind::Vertex)
+        } else {
+            self.cur_kind == PointKind::Vertex
+        }
+    }
+
     /// The kinds a point starting now may have.
     fn start_kinds(&self) -> &'static [PointKind] {
         match self.vocab.layout {

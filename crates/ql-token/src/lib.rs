@@ -9,7 +9,8 @@
 //!   and their meaning ([`Vocab::coord`], [`Vocab::classify`]).
 //! - [`encode`] / [`decode`] turn a normalised mesh into [`Tokens`] and ids back into
 //!   [`Anchors`]; errors name the token index.
-//! - [`Grammar`] gives the allowed next tokens as a mask, token by token.
+//! - [`Grammar`] gives the allowed next tokens as a mask, token by token; [`SurfaceGuide`]
+//!   narrows it further, so that sampled vertices stay near an input point cloud.
 //!
 //! ```
 //! use ql_mesh::{normalize, generators::{torus, TorusParams}};
@@ -69,10 +70,12 @@ mod anchors;
 mod codec;
 mod error;
 mod grammar;
+mod guide;
 mod vocab;
 
 pub use anchors::{Anchors, Collapsed, QPoint, anchors_of};
 pub use codec::{Tokens, decode, encode, encode_anchors};
 pub use error::TokenError;
 pub use grammar::Grammar;
+pub use guide::{Guided, SurfaceGuide};
 pub use vocab::{Axis, LEVELS, Layout, PointKind, TokenClass, Vocab};
