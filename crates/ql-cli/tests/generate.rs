@@ -222,7 +222,7 @@ fn demo_writes_meshes_and_pictures_with_the_shipped_model() {
     // not face for face (measured: 18 quads and 6 triangles, CD 0.0279).
     let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     assert_eq!((r["candidates"].as_u64(), r["centroid_scale"].as_f64(), r["surface_radius"].as_u64()), (Some(8), Some(100.0), Some(32)), "{r}");
-    assert!(r["quad_ratio"].as_f64().unwrap() >= 0.7 && r["cd"].as_f64().unwrap() < 0.04, "{r}");
+    assert!(r["quad_ratio"].as_f64().unwrap() >= 0.7 && r["cd"].as_f64().unwrap() < 0.03, "{r}");
     let mesh = ql_mesh::read_mesh(&out.join("output.obj")).unwrap();
     assert_eq!(mesh.n_faces() as u64, r["faces"].as_u64().unwrap());
 }

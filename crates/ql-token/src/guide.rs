@@ -90,7 +90,8 @@ impl SurfaceGuide {
         }
         let vocab = grammar.vocab();
         let n_coords = vocab.n_coords() as usize;
-        let mut near = vec![false; LEVELS as usize];
+        // On the stack: this runs before every draw.
+        let mut near = [false; LEVELS as usize];
         self.near_values(grammar.partial_point(), &mut near);
         // In a dual layout the id says the kind; otherwise the grammar does (a vertex here).
         let vertex_value = |t: usize| match vocab.classify(t as u32) {
