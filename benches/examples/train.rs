@@ -249,7 +249,7 @@ fn export(rest: &[String]) -> Result<()> {
             "--links" => links = Some(value()?),
             "--out" => out = Some(value()?),
             "--full" => half = false,
-            "--temperature" | "--centroid-scale" => {
+            "--temperature" | "--centroid-scale" | "--quad-margin" => {
                 let v = value()?;
                 let x: f64 = v.to_string_lossy().parse().with_context(|| format!("{flag} {}", v.display()))?;
                 decoding.insert(flag[2..].replace('-', "_"), json!(x));
@@ -268,7 +268,7 @@ fn export(rest: &[String]) -> Result<()> {
             other => bail!("unknown option `{other}`"),
         }
     }
-    let usage = "usage: train export --anchors RUN_A --links RUN_L --out MODEL [--full] [--temperature T] [--candidates N] [--centroid-scale F] [--surface-radius R]";
+    let usage = "usage: train export --anchors RUN_A --links RUN_L --out MODEL [--full] [--temperature T] [--candidates N] [--centroid-scale F] [--surface-radius R] [--quad-margin F]";
     // The rules `quadlink generate` applies to these settings (`Decoding::check`), so that an
     // export never writes a `decoding.json` that generate refuses.
     let get = |k: &str| decoding.get(k).and_then(Value::as_f64);
@@ -277,6 +277,8 @@ fn export(rest: &[String]) -> Result<()> {
     ensure!(candidates >= 1.0, "--candidates must be at least 1");
     ensure!(candidates == 1.0 || temperature > 0.0, "--candidates {candidates} needs a temperature above 0 (greedy decoding draws the same sequence every time)");
     ensure!(scale.is_finite() && scale > 0.0, "--centroid-scale must be a positive number, not {scale}");
+    let margin = get("quad_margin").unwrap_or(0.0);
+    ensure!(margin.is_finite() && margin >= 0.0, "--quad-margin must be a finite number ≥ 0, not {margin}");
     let (anchors, links, out) = (anchors.context(usage)?, links.context(usage)?, out.context(usage)?);
     let device = Backend::Flex.device()?;
     for (run, kind, name) in [(&anchors, ModelKind::Anchors, "anchors"), (&links, ModelKind::Links, "links")] {

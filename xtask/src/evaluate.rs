@@ -1,5 +1,5 @@
 //! `cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N]
-//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--section KEY] [--release] [--no-docs]`: the paper's Table 1 columns for a
+//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--section KEY] [--release] [--no-docs]`: the paper's Table 1 columns for a
 //! model on a dataset's test split (or, with `--split train`, on what it was trained on).
 //!
 //! For every row of the split of `DIR/manifest.tsv`, `quadlink generate` makes a mesh from the test
@@ -34,7 +34,7 @@ use serde_json::Value;
 
 use crate::bench::{machine, root, target_dir, update_doc_section};
 
-const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--section KEY] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
+const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--section KEY] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
     let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, None, false, true);
@@ -42,7 +42,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let mut ablation = false;
     let mut section = None;
     // Decoding settings given here override the model's `decoding.json`.
-    let (mut centroid_scale, mut candidates, mut surface_radius) = (None, None, None);
+    let (mut centroid_scale, mut candidates, mut surface_radius, mut quad_margin) = (None, None, None, None);
     let mut skip = 0usize;
     let (mut tokenisation, mut target, mut max_epochs) = (false, 0.1f64, 200usize);
     let mut it = args.iter();
@@ -60,6 +60,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             "--centroid-scale" => centroid_scale = Some(value()?.to_string()),
             "--candidates" => candidates = Some(value()?.to_string()),
             "--surface-radius" => surface_radius = Some(value()?.to_string()),
+            "--quad-margin" => quad_margin = Some(value()?.to_string()),
             "--release" => release = true,
             "--split" => split = value()?.to_string(),
             "--ablation" => ablation = true,
@@ -111,7 +112,7 @@ pub fn run(args: &[&str]) -> Result<()> {
         let mut cmd = Command::new(&bin);
         cmd.arg("generate").arg(&row.file).arg("-o").arg(&pred).arg("--model").arg(&model);
         cmd.args(["--seed", &seed.to_string()]).arg("--json").arg(&report);
-        for (flag, v) in [("--temperature", &temperature), ("--centroid-scale", &centroid_scale), ("--candidates", &candidates), ("--surface-radius", &surface_radius)] {
+        for (flag, v) in [("--temperature", &temperature), ("--centroid-scale", &centroid_scale), ("--candidates", &candidates), ("--surface-radius", &surface_radius), ("--quad-margin", &quad_margin)] {
             if let Some(v) = v {
                 cmd.args([flag, v]);
             }
@@ -144,10 +145,14 @@ pub fn run(args: &[&str]) -> Result<()> {
     }
 
     // Per shape: CD, HD, IoU, QR, EFR (summary columns 3..8), then the generation report.
-    let mut csv = String::from("id,cd,hd,iou,qr,efr,faces,quads,triangles,anchors_vertices,anchors_centroids,tokens,finished,recon_rate\n");
-    let mut md = String::from("| shape | CD ↓ | HD ↓ | IoU ↑ | QR ↑ | EFR ↑ | faces (quads / triangles) | anchors (vertices + centroids) |\n|---|---|---|---|---|---|---|---|\n");
+    let mut csv = String::from("id,cd,hd,iou,qr,efr,faces,quads,triangles,anchors_vertices,anchors_centroids,tokens,finished,recon_rate,reference_qr\n");
+    let mut md = String::from(
+        "| shape | CD ↓ | HD ↓ | IoU ↑ | QR ↑ | EFR ↑ | faces (quads / triangles) | anchors (vertices + centroids) | reference QR |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
     let mut sums = [0.0f64; 5];
     let mut counted = 0usize;
+    // Shapes with QR ≥ 0.7 and CD ≤ 0.05 together (the project's bar, shape by shape).
+    let mut at_bar = 0usize;
     // EFR is undefined for a reference without feature lines (a Goldberg polyhedron's corners
     // are all alike): its mean is over the shapes that have it.
     let mut efr_counted = 0usize;
@@ -160,14 +165,40 @@ pub fn run(args: &[&str]) -> Result<()> {
                 *s += v.unwrap_or(0.0);
             }
             efr_counted += usize::from(values[4].is_some());
+            at_bar += usize::from(values[3].is_some_and(|qr| qr >= 0.7) && values[0].is_some_and(|cd| cd <= 0.05));
         }
         let u = |k: &str| r[k].to_string();
-        writeln!(csv, "{},{},{},{},{},{},{},{},{},{}", row.id, cells.join(","), u("faces"), u("quads"), u("triangles"), u("vertices"), u("centroids"), u("tokens"), u("finished"), u("recon_rate"))?;
+        let reference_qr = row.reference_qr.map_or(String::new(), |q| format!("{q:.4}"));
+        writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{},{reference_qr}",
+            row.id,
+            cells.join(","),
+            u("faces"),
+            u("quads"),
+            u("triangles"),
+            u("vertices"),
+            u("centroids"),
+            u("tokens"),
+            u("finished"),
+            u("recon_rate")
+        )?;
         let f = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.4}"));
         writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} | {} ({} / {}) | {} + {} |",
-            row.id, f(values[0]), f(values[1]), f(values[2]), f(values[3]), f(values[4]), u("faces"), u("quads"), u("triangles"), u("vertices"), u("centroids")
+            "| {} | {} | {} | {} | {} | {} | {} ({} / {}) | {} + {} | {} |",
+            row.id,
+            f(values[0]),
+            f(values[1]),
+            f(values[2]),
+            f(values[3]),
+            f(values[4]),
+            u("faces"),
+            u("quads"),
+            u("triangles"),
+            u("vertices"),
+            u("centroids"),
+            f(row.reference_qr)
         )?;
     }
     let mean = |k: usize| {
@@ -176,7 +207,24 @@ pub fn run(args: &[&str]) -> Result<()> {
     };
     let failed = rows.len() - counted;
     let quad_dominant = by_id.values().filter(|f| f.get(6).and_then(|v| v.parse::<f64>().ok()).is_some_and(|qr| qr >= 0.7)).count();
-    writeln!(md, "| **mean over the {counted} shapes with faces** | **{}** | **{}** | **{}** | **{}** | **{}** | | |", mean(0), mean(1), mean(2), mean(3), mean(4))?;
+    // The references' own quad ratios, over every row (a failure has a reference too).
+    let references: Vec<f64> = rows.iter().filter_map(|r| r.reference_qr).collect();
+    let (reference_mean, reference_note) = if references.len() == rows.len() {
+        let dominant = references.iter().filter(|&&q| q >= 0.7).count();
+        (format!("{:.4}", references.iter().sum::<f64>() / references.len() as f64), format!(" (of the reference meshes themselves, {dominant} do)"))
+    } else {
+        ("–".into(), String::new())
+    };
+    writeln!(
+        md,
+        "| **mean over the {counted} shapes with faces** | **{}** | **{}** | **{}** | **{}** | **{}** | | | {reference_mean} (all {}) |",
+        mean(0),
+        mean(1),
+        mean(2),
+        mean(3),
+        mean(4),
+        rows.len()
+    )?;
     std::fs::write(out.join("table1.csv"), &csv)?;
     // The Goldberg experiment: per output, its arities and whether it is a valid polyhedron.
     let goldberg: Vec<(&Row, &Value)> = rows.iter().zip(&reports).filter(|(row, _)| row.topology.is_some()).collect();
@@ -204,8 +252,14 @@ pub fn run(args: &[&str]) -> Result<()> {
     // As `generate` resolved them (options, else the model's `decoding.json`), from its report.
     let r0 = &reports[0];
     let decoding = format!(
-        "temperature {}, {} candidate(s) kept by Chamfer distance to the encoder's cloud, centroid tolerance ×{}{}",
-        r0["temperature"], r0["candidates"], r0["centroid_scale"],
+        "temperature {}, {} candidate(s) kept by Chamfer distance to the encoder's cloud{}, centroid tolerance ×{}{}",
+        r0["temperature"],
+        r0["candidates"],
+        match r0["quad_margin"].as_f64() {
+            Some(m) if m > 0.0 => format!(" (the closest quad-dominant one when within {:.0}% of the closest)", m * 100.0),
+            _ => String::new(),
+        },
+        r0["centroid_scale"],
         match r0["surface_radius"].as_u64() {
             Some(r) if r > 0 => format!(", vertices kept within {r} levels of the cloud (surface guide)"),
             _ => String::new(),
@@ -213,7 +267,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     );
     let body = format!(
         "Model `{}`, {split} split of `{}` ({} shapes{}). {failed} of {} outputs had no face (no CD, HD, IoU for them; they count as failures, not as zeros); \
-         {quad_dominant} of {} reach QR ≥ 0.7. Metrics in each reference mesh's [-1, 1]^3 frame, 100,000 samples, IoU on 128³ (`quadlink eval`). \
+         {quad_dominant} of {} reach QR ≥ 0.7{reference_note}, and {at_bar} have both QR ≥ 0.7 and CD ≤ 0.05. Metrics in each reference mesh's [-1, 1]^3 frame, 100,000 samples, IoU on 128³ (`quadlink eval`). \
          Decoding: seed {seed}, {decoding}. Machine: {}. Command: `{command}`.\n\n{md}{goldberg_md}\n",
         model.display(),
         data.display(),
@@ -365,6 +419,8 @@ struct Row {
     id: String,
     file: PathBuf,
     topology: Option<u32>,
+    /// The reference mesh's own quad ratio (`quad_ratio` of the manifest), when recorded.
+    reference_qr: Option<f64>,
 }
 
 fn split_rows(data: &Path, wanted: &str) -> Result<Vec<Row>> {
@@ -374,6 +430,7 @@ fn split_rows(data: &Path, wanted: &str) -> Result<Vec<Row>> {
     let header: Vec<&str> = lines.next().context("empty manifest")?.split('\t').collect();
     let col = |n: &str| header.iter().position(|c| *c == n).with_context(|| format!("{}: no `{n}` column", path.display()));
     let (id, split, file, params) = (col("id")?, col("split")?, col("file")?, col("params")?);
+    let quad_ratio = col("quad_ratio").ok();
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate() {
         let f: Vec<&str> = line.split('\t').collect();
@@ -383,8 +440,52 @@ fn split_rows(data: &Path, wanted: &str) -> Result<Vec<Row>> {
             let file = data.join(f[file]);
             // Absolute: `quadlink eval --pairs` reads paths relative to the pairs file.
             let file = std::fs::canonicalize(&file).with_context(|| format!("{}:{}: {}", path.display(), i + 2, file.display()))?;
-            rows.push(Row { id: f[id].to_string(), file, topology });
+            let reference_qr = match quad_ratio {
+                Some(k) => Some(f[k].parse::<f64>().with_context(|| format!("{}:{}: quad_ratio `{}` is not a number", path.display(), i + 2, f[k]))?),
+                None => None,
+            };
+            rows.push(Row { id: f[id].to_string(), file, topology, reference_qr });
         }
     }
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn manifest_dir(name: &str, manifest: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("xtask-eval-test-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("meshes")).unwrap();
+        for f in ["a", "b"] {
+            std::fs::write(dir.join(format!("meshes/{f}.obj")), "v 0 0 0\n").unwrap();
+        }
+        std::fs::write(dir.join("manifest.tsv"), manifest).unwrap();
+        dir
+    }
+
+    #[test]
+    fn split_rows_read_the_reference_quad_ratio_and_topology() {
+        let dir = manifest_dir(
+            "ok",
+            "id\tsplit\tfile\tquad_ratio\tparams\na\ttest\tmeshes/a.obj\t0.3333\tcone --radial 6\nb\ttrain\tmeshes/b.obj\t1.0000\tgoldberg T=13\n",
+        );
+        let test = split_rows(&dir, "test").unwrap();
+        assert_eq!(test.len(), 1);
+        assert_eq!((test[0].id.as_str(), test[0].reference_qr, test[0].topology), ("a", Some(0.3333), None));
+        let train = split_rows(&dir, "train").unwrap();
+        assert_eq!((train[0].reference_qr, train[0].topology), (Some(1.0), Some(13)));
+
+        // An older manifest without the column still evaluates, with no reference QR.
+        let old = manifest_dir("old", "id\tsplit\tfile\tparams\na\ttest\tmeshes/a.obj\tbox\n");
+        assert_eq!(split_rows(&old, "test").unwrap()[0].reference_qr, None);
+
+        let bad = manifest_dir("bad", "id\tsplit\tfile\tquad_ratio\tparams\na\ttest\tmeshes/a.obj\t0.5\tbox\nb\ttest\tmeshes/b.obj\thalf\tbox\n");
+        let e = split_rows(&bad, "test").err().unwrap().to_string();
+        assert!(e.contains("manifest.tsv:3") && e.contains("`half`"), "{e}");
+        for d in [dir, old, bad] {
+            std::fs::remove_dir_all(d).unwrap();
+        }
+    }
 }

@@ -77,6 +77,12 @@ pub struct Options {
     /// else 1.
     #[arg(long)]
     candidates: Option<usize>,
+    /// With several candidates, prefer a quad-dominant one (QR ≥ 0.7): keep the closest
+    /// candidate of QR ≥ 0.7 whose distance to the cloud is at most (1 + F) times the
+    /// smallest, else the closest. 0 keeps the closest. Not in the paper. Default: the
+    /// model's `decoding.json`, else 0.
+    #[arg(long)]
+    quad_margin: Option<f64>,
     /// Keep each sampled vertex within this many quantisation levels (of 1024 across the
     /// model's [-1, 1]^3 frame), on every axis, of a point of the cloud the model was given;
     /// centroids stay free. 0 turns it off (the paper). Not in the paper: for a model whose
@@ -161,11 +167,16 @@ pub fn print_report(r: &serde_json::Value) {
     if r["candidates"].as_u64().is_some_and(|n| n > 1) {
         let d = r["candidate_cloud_cd"].as_array().and_then(|v| v.get(r["chosen"].as_u64()? as usize)?.as_f64());
         println!(
-            "kept candidate {} of {} (seed {}): CD {} to the model's point cloud",
+            "kept candidate {} of {} (seed {}): CD {} to the model's point cloud{}",
             r["chosen"].as_u64().map_or(0, |c| c + 1),
             r["candidates"],
             r["chosen_seed"],
-            d.map_or("- (no candidate has a face)".to_string(), |d| format!("{d:.4}"))
+            d.map_or("- (no candidate has a face)".to_string(), |d| format!("{d:.4}")),
+            if r["chosen"] == r["closest"] {
+                String::new()
+            } else {
+                format!(", the closest quad-dominant one (candidate {} is closer, within the quad margin {})", r["closest"].as_u64().map_or(0, |c| c + 1), r["quad_margin"])
+            }
         );
     }
     if !r["cd"].is_null() {
@@ -220,7 +231,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         ..AssemblyConfig::default()
     };
     let seeds = candidate_seeds(a.seed, d.candidates);
-    let (mut best, mut scores, mut quad_ratios, mut seconds) = (None, Vec::with_capacity(seeds.len()), Vec::with_capacity(seeds.len()), [0.0; 3]);
+    let (mut kept, mut scores, mut quad_ratios, mut seconds) = (Vec::with_capacity(seeds.len()), Vec::with_capacity(seeds.len()), Vec::with_capacity(seeds.len()), [0.0; 3]);
     for (i, &seed) in seeds.iter().enumerate() {
         let which = if seeds.len() > 1 { format!(" (candidate {} of {})", i + 1, seeds.len()) } else { String::new() };
         let sampler = SamplerConfig::new().with_seed(seed).with_temperature(d.temperature).with_top_k(a.top_k).with_top_p(a.top_p).with_threads(a.threads)
@@ -241,14 +252,11 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         seconds[1] += p.seconds[1];
         seconds[2] += start.elapsed().as_secs_f64();
         bar.finish_and_clear();
-        // The first candidate with the smallest distance; one without faces only if all are.
-        let key = score.unwrap_or(f64::INFINITY);
-        if best.as_ref().is_none_or(|b: &(f64, usize, _, _, _)| key < b.0) {
-            best = Some((key, i, p, assembly, unit_mesh));
-        }
+        kept.push((p, assembly, unit_mesh));
         scores.push(score);
     }
-    let (_, chosen, p, assembly, unit_mesh) = best.expect("at least one candidate");
+    let (chosen, closest) = choose_candidate(&scores, &quad_ratios, d.quad_margin);
+    let (p, assembly, unit_mesh) = kept.swap_remove(chosen);
     let stage_3 = seconds[2];
 
     let (cd, hd) = if let Some(unit) = unit_input.as_ref().filter(|_| unit_mesh.n_faces() > 0) {
@@ -298,6 +306,8 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "hd": hd,
         "candidates": seeds.len(),
         "chosen": chosen,
+        "closest": closest,
+        "quad_margin": d.quad_margin,
         "chosen_seed": seeds[chosen],
         "candidate_cloud_cd": scores,
         "candidate_quad_ratio": quad_ratios,
@@ -329,11 +339,14 @@ pub struct Decoding {
     pub centroid_scale: f64,
     /// Radius of the surface guide in quantisation levels; 0: no guide.
     pub surface_radius: u16,
+    /// How much farther from the cloud than the closest candidate a quad-dominant one may be
+    /// and still be kept over it (relative); 0: the closest is kept.
+    pub quad_margin: f64,
 }
 
 impl Default for Decoding {
     fn default() -> Self {
-        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0, surface_radius: 0 }
+        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0, surface_radius: 0, quad_margin: 0.0 }
     }
 }
 
@@ -353,6 +366,7 @@ impl Decoding {
         self.candidates = a.candidates.unwrap_or(self.candidates);
         self.centroid_scale = a.centroid_scale.unwrap_or(self.centroid_scale);
         self.surface_radius = a.surface_radius.unwrap_or(self.surface_radius);
+        self.quad_margin = a.quad_margin.unwrap_or(self.quad_margin);
         self
     }
 
@@ -370,6 +384,9 @@ impl Decoding {
         if !(self.centroid_scale > 0.0 && self.centroid_scale.is_finite()) {
             return Err(format!("--centroid-scale must be a positive number, not {}", self.centroid_scale));
         }
+        if !(self.quad_margin >= 0.0 && self.quad_margin.is_finite()) {
+            return Err(format!("--quad-margin must be a finite number ≥ 0, not {}", self.quad_margin));
+        }
         if u32::from(self.surface_radius) >= ql_mesh::LEVELS {
             return Err(format!("--surface-radius must be below {} levels, not {}", ql_mesh::LEVELS, self.surface_radius));
         }
@@ -382,6 +399,38 @@ impl Decoding {
 fn candidate_seeds(seed: u64, n: usize) -> Vec<u64> {
     let mut rng = ql_mesh::Rng::seed_from_u64(seed);
     std::iter::once(seed).chain(std::iter::repeat_with(|| rng.next_u64())).take(n).collect()
+}
+
+/// The quad ratio from which a mesh counts as quad-dominant (the paper's and ql-eval's).
+const QUAD_DOMINANT: f64 = 0.7;
+
+/// Which candidate to keep, and which is the closest to the cloud, from each candidate's
+/// distance (`None`: no face) and quad ratio. The closest is the first of the smallest
+/// distance (a candidate without faces only when none has any); with `margin` > 0, the
+/// closest quad-dominant candidate whose distance is at most `(1 + margin)` times that is
+/// kept instead, when there is one.
+fn choose_candidate(scores: &[Option<f64>], quad_ratios: &[f64], margin: f64) -> (usize, usize) {
+    let closest_among = |admit: &dyn Fn(usize) -> bool| {
+        let mut best: Option<(f64, usize)> = None;
+        for (i, s) in scores.iter().enumerate() {
+            if let Some(s) = *s
+                && admit(i)
+                && best.is_none_or(|(b, _)| s < b)
+            {
+                best = Some((s, i));
+            }
+        }
+        best
+    };
+    let Some((nearest, closest)) = closest_among(&|_| true) else {
+        return (0, 0);
+    };
+    if margin == 0.0 {
+        return (closest, closest);
+    }
+    let limit = nearest * (1.0 + margin);
+    let quad = closest_among(&|i| quad_ratios[i] >= QUAD_DOMINANT && scores[i].is_some_and(|s| s <= limit));
+    (quad.map_or(closest, |(_, i)| i), closest)
 }
 
 /// Chamfer distance between a candidate mesh (20,000 seeded surface samples) and the points
@@ -425,4 +474,40 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     print_report(&out.report);
     println!("wrote input.obj, input.png (the shape), output.obj, output.png (the generated mesh: quads blue, triangles orange) and report.json in {}", a.output.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_closest_candidate_is_kept_without_a_margin() {
+        let scores = [Some(0.05), Some(0.04), None, Some(0.04)];
+        let qr = [1.0, 0.5, 1.0, 1.0];
+        // The first of the smallest distance, quad-dominant or not.
+        assert_eq!(choose_candidate(&scores, &qr, 0.0), (1, 1));
+        // A candidate without faces is kept only when every candidate is without.
+        assert_eq!(choose_candidate(&[None, Some(0.2)], &[1.0, 0.0], 0.0), (1, 1));
+        assert_eq!(choose_candidate(&[None, None], &[0.0, 0.0], 0.5), (0, 0));
+        // One candidate: its distance is not computed.
+        assert_eq!(choose_candidate(&[None], &[0.2], 0.1), (0, 0));
+    }
+
+    #[test]
+    fn a_quad_dominant_candidate_within_the_margin_is_preferred() {
+        let scores = [Some(0.050), Some(0.040), Some(0.043), Some(0.041)];
+        let qr = [1.0, 0.5, 0.9, 0.69];
+        // 0.043 ≤ 0.040 × 1.1; candidate 3 is closer but not quad-dominant.
+        assert_eq!(choose_candidate(&scores, &qr, 0.1), (2, 1));
+        // Out of reach at 5%: the closest stays.
+        assert_eq!(choose_candidate(&scores, &qr, 0.05), (1, 1));
+        // At 30% both quad-dominant ones are in reach: the closer of them.
+        assert_eq!(choose_candidate(&scores, &qr, 0.3), (2, 1));
+        // No quad-dominant candidate at all: the closest.
+        assert_eq!(choose_candidate(&scores, &[0.1; 4], 10.0), (1, 1));
+        // The closest is quad-dominant: it stays, whatever the margin.
+        assert_eq!(choose_candidate(&scores, &[0.0, 0.7, 1.0, 1.0], 10.0), (1, 1));
+        // A faceless candidate is never preferred.
+        assert_eq!(choose_candidate(&[Some(0.04), None], &[0.2, 1.0], 10.0), (0, 0));
+    }
 }

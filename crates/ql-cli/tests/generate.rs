@@ -161,6 +161,23 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     assert!(scores.iter().position(|&d| d <= scores[chosen]) == Some(chosen) && scores[chosen].is_finite(), "{r}");
     assert_eq!(r["chosen_seed"].as_u64() == Some(5), chosen == 0, "{r}");
     assert!(String::from_utf8_lossy(&run.stdout).contains(&format!("kept candidate {} of 3", chosen + 1)));
+    assert_eq!((r["closest"].as_u64(), r["quad_margin"].as_f64()), (Some(chosen as u64), Some(0.0)), "{r}");
+    // With a wide quad margin the same three candidates are drawn, and the closest
+    // quad-dominant one is kept, if there is one.
+    let quad_report = dir.path().join("quad.json");
+    let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", input_path.to_str().unwrap(), "-o", dir.path().join("quad.obj").to_str().unwrap(), "--model", model.to_str().unwrap()])
+        .args(["--temperature", "1", "--seed", "5", "--candidates", "3", "--quad-margin", "100", "--json", quad_report.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let q: Value = serde_json::from_str(&std::fs::read_to_string(&quad_report).unwrap()).unwrap();
+    assert_eq!((&q["candidate_cloud_cd"], q["closest"].as_u64()), (&r["candidate_cloud_cd"], Some(chosen as u64)), "{q}");
+    let ratios: Vec<f64> = q["candidate_quad_ratio"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let quad_dominant: Vec<usize> = (0..3).filter(|&i| ratios[i] >= 0.7 && scores[i].is_finite()).collect();
+    let expected = quad_dominant.iter().copied().min_by(|&a, &b| scores[a].total_cmp(&scores[b])).unwrap_or(chosen);
+    assert_eq!(q["chosen"].as_u64(), Some(expected as u64), "{q}");
+    assert_eq!(q["quad_ratio"].as_f64(), Some(ratios[expected]), "{q}");
     let greedy = Command::new(env!("CARGO_BIN_EXE_quadlink"))
         .args(["generate", input_path.to_str().unwrap(), "-o", dir.path().join("z.obj").to_str().unwrap(), "--model", model.to_str().unwrap()])
         .args(["--temperature", "0", "--candidates", "2"])
@@ -196,6 +213,8 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     assert_eq!(r.unwrap_or_else(|| panic!("{err}"))["guide_fallbacks"].as_u64(), Some(0));
     let (r, err) = with_file(r#"{"surface_radius": 1024}"#, &[]);
     assert!(r.is_none() && err.contains("--surface-radius must be below 1024 levels, not 1024") && err.contains("decoding.json"), "{err}");
+    let (r, err) = with_file(r#"{"quad_margin": -0.1}"#, &[]);
+    assert!(r.is_none() && err.contains("--quad-margin must be a finite number ≥ 0, not -0.1") && err.contains("decoding.json"), "{err}");
     let (r, err) = with_file(r#"{"candidates": 0}"#, &[]);
     assert!(r.is_none() && err.contains("--candidates must be at least 1") && err.contains("decoding.json"), "{err}");
     let (r, err) = with_file(r#"{"temperatur": 0.5}"#, &[]);
