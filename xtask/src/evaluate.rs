@@ -154,16 +154,19 @@ pub fn run(args: &[&str]) -> Result<()> {
     // Shapes with QR ≥ 0.7 and CD ≤ 0.05 together (the project's bar, shape by shape).
     let mut at_bar = 0usize;
     // EFR is undefined for a reference without feature lines (a Goldberg polyhedron's corners
-    // are all alike): its mean is over the shapes that have it.
-    let mut efr_counted = 0usize;
+    // are all alike), IoU when neither mesh encloses a voxel (an open sheet): their means are
+    // over the shapes that have them.
+    let (mut efr_counted, mut iou_counted) = (0usize, 0usize);
     for (row, r) in rows.iter().zip(&reports) {
         let cells = by_id.get(&row.id).map(|f| (3..8).map(|k| f.get(k).cloned().unwrap_or_default()).collect::<Vec<_>>()).unwrap_or_else(|| vec![String::new(); 5]);
         let values: Vec<Option<f64>> = cells.iter().map(|c| c.parse().ok()).collect();
-        if values.iter().take(4).all(Option::is_some) {
+        // CD, HD and QR exist for every output with a face.
+        if [0, 1, 3].iter().all(|&k| values[k].is_some()) {
             counted += 1;
             for (s, v) in sums.iter_mut().zip(&values) {
                 *s += v.unwrap_or(0.0);
             }
+            iou_counted += usize::from(values[2].is_some());
             efr_counted += usize::from(values[4].is_some());
             at_bar += usize::from(values[3].is_some_and(|qr| qr >= 0.7) && values[0].is_some_and(|cd| cd <= 0.05));
         }
@@ -202,10 +205,19 @@ pub fn run(args: &[&str]) -> Result<()> {
         )?;
     }
     let mean = |k: usize| {
-        let n = if k == 4 { efr_counted } else { counted };
+        let n = match k {
+            2 => iou_counted,
+            4 => efr_counted,
+            _ => counted,
+        };
         if n > 0 { format!("{:.4}", sums[k] / n as f64) } else { "–".into() }
     };
     let failed = rows.len() - counted;
+    let no_iou = if iou_counted < counted {
+        format!(" {} with faces have no IoU (neither mesh encloses a voxel; its mean is over the {iou_counted} that have one);", counted - iou_counted)
+    } else {
+        String::new()
+    };
     let quad_dominant = by_id.values().filter(|f| f.get(6).and_then(|v| v.parse::<f64>().ok()).is_some_and(|qr| qr >= 0.7)).count();
     // The references' own quad ratios, over every row (a failure has a reference too).
     let references: Vec<f64> = rows.iter().filter_map(|r| r.reference_qr).collect();
@@ -266,7 +278,7 @@ pub fn run(args: &[&str]) -> Result<()> {
         }
     );
     let body = format!(
-        "Model `{}`, {split} split of `{}` ({} shapes{}). {failed} of {} outputs had no face (no CD, HD, IoU for them; they count as failures, not as zeros); \
+        "Model `{}`, {split} split of `{}` ({} shapes{}). {failed} of {} outputs had no face (no CD, HD, IoU for them; they count as failures, not as zeros);{no_iou} \
          {quad_dominant} of {} reach QR ≥ 0.7{reference_note}, and {at_bar} have both QR ≥ 0.7 and CD ≤ 0.05. Metrics in each reference mesh's [-1, 1]^3 frame, 100,000 samples, IoU on 128³ (`quadlink eval`). \
          Decoding: seed {seed}, {decoding}. Machine: {}. Command: `{command}`.\n\n{md}{goldberg_md}\n",
         model.display(),
