@@ -34,6 +34,11 @@ use serde_json::Value;
 
 use crate::bench::{machine, root, target_dir, update_doc_section};
 
+/// The project's bar, shape by shape: QR ≥ `QUAD_DOMINANT` (the paper's quad-dominant) with
+/// CD ≤ `CD_BAR`.
+const QUAD_DOMINANT: f64 = 0.7;
+const CD_BAR: f64 = 0.05;
+
 const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--section KEY] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
@@ -168,7 +173,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             }
             iou_counted += usize::from(values[2].is_some());
             efr_counted += usize::from(values[4].is_some());
-            at_bar += usize::from(values[3].is_some_and(|qr| qr >= 0.7) && values[0].is_some_and(|cd| cd <= 0.05));
+            at_bar += usize::from(values[3].is_some_and(|qr| qr >= QUAD_DOMINANT) && values[0].is_some_and(|cd| cd <= CD_BAR));
         }
         let u = |k: &str| r[k].to_string();
         let reference_qr = row.reference_qr.map_or(String::new(), |q| format!("{q:.4}"));
@@ -218,11 +223,11 @@ pub fn run(args: &[&str]) -> Result<()> {
     } else {
         String::new()
     };
-    let quad_dominant = by_id.values().filter(|f| f.get(6).and_then(|v| v.parse::<f64>().ok()).is_some_and(|qr| qr >= 0.7)).count();
+    let quad_dominant = by_id.values().filter(|f| f.get(6).and_then(|v| v.parse::<f64>().ok()).is_some_and(|qr| qr >= QUAD_DOMINANT)).count();
     // The references' own quad ratios, over every row (a failure has a reference too).
     let references: Vec<f64> = rows.iter().filter_map(|r| r.reference_qr).collect();
     let (reference_mean, reference_note) = if references.len() == rows.len() {
-        let dominant = references.iter().filter(|&&q| q >= 0.7).count();
+        let dominant = references.iter().filter(|&&q| q >= QUAD_DOMINANT).count();
         (format!("{:.4}", references.iter().sum::<f64>() / references.len() as f64), format!(" (of the reference meshes themselves, {dominant} do)"))
     } else {
         ("–".into(), String::new())
