@@ -14,7 +14,7 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, Linear, LinearConfig};
+use burn::nn::{Embedding, EmbeddingConfig, Initializer, LayerNorm, Linear, LinearConfig};
 use burn::tensor::{Device, Int, Tensor};
 
 use crate::encoder::{PointEncoder, PointEncoderConfig};
@@ -25,6 +25,19 @@ use crate::layers::{Block, BlockConfig, fourier_features, fourier_width, norm};
 pub const VERTEX: i64 = 0;
 /// See [`VERTEX`].
 pub const CENTROID: i64 = 1;
+
+/// Standard deviation of the kind embedding's initial weights (burn's default is 1).
+///
+/// The kind embedding is the same for every vertex (and for every centroid), so at burn's
+/// default it is a large component common to all anchors, beside a position projection of
+/// standard deviation about 0.4: the initial unit embeddings were nearly collapsed (squared
+/// distance 0.02–0.18 between a mesh's vertices, where 2 is that of random directions). From
+/// there the triplet loss collapsed them entirely (loss equal to the margin, where the
+/// gradient vanishes) and escaped after a run-dependent wait: the four-mesh overfitting test
+/// separated at step 200–600 depending on the seed, and on one machine not within 800. At 0.02
+/// (GPT-2's embedding scale) the same seeds separate at step 60–140 (issue 8's note has the
+/// runs). This sets only the initialisation; trained weights load as they are.
+pub const KIND_INIT_STD: f64 = 0.02;
 
 /// Configuration of [`LinkModel`].
 #[derive(Config, Debug)]
@@ -63,7 +76,7 @@ impl LinkModelConfig {
         LinkModel {
             encoder: self.encoder.init(device),
             input: LinearConfig::new(fourier_width(self.n_freqs), self.width).init(device),
-            kind: EmbeddingConfig::new(2, self.width).init(device),
+            kind: EmbeddingConfig::new(2, self.width).with_initializer(Initializer::Normal { mean: 0.0, std: KIND_INIT_STD }).init(device),
             blocks: (0..self.n_layers).map(|_| block.init(device)).collect(),
             norm: norm(self.width, device),
             output: LinearConfig::new(self.width, self.d_embed).init(device),

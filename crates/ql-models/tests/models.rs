@@ -210,8 +210,8 @@ fn tiny_anchor_model_memorises_four_meshes_and_regenerates_them_greedily() {
     }
 }
 
+/// Seeds 1, 2, 3 and 13 separate at steps 60–140 (`link::KIND_INIT_STD`); 800 is the bound.
 #[test]
-#[ignore = "on an AMD EPYC machine (2026-12-17) the separation stays at 0.10-0.29 over 800 steps (it reached 1.0 on the Intel Xeon machines before); open in issue 8's note, run with --ignored"]
 fn tiny_link_encoder_separates_the_faces_of_four_meshes() {
     let device = device().autodiff();
     let model_config = LinkModelConfig::tiny();
