@@ -22,6 +22,24 @@ fn logits(config: &AnchorModelConfig, weights: &std::path::Path, device: &Device
     to_vec(model.forward(points, None, tokens))
 }
 
+/// What a machine without a wgpu adapter lacks.
+const INSTALL: &str = "For wgpu on a machine without a GPU, install Mesa's lavapipe (`apt-get install mesa-vulkan-drivers`), as `.ci/run` does.";
+
+/// On Linux, the wgpu device on the Vulkan API only, or a panic that says what to install.
+///
+/// `Backend::Wgpu`'s default device lets wgpu fall back to OpenGL when Vulkan has no adapter;
+/// on a machine with Mesa's OpenGL but no Vulkan driver this test then hung (at 0% CPU for 15
+/// minutes, 2026-12-20) instead of failing. `None` for the other backends and systems.
+fn wgpu_on_vulkan(backend: Backend) -> Option<Device> {
+    if backend != Backend::Wgpu || !cfg!(target_os = "linux") {
+        return None;
+    }
+    let vulkan = Device::wgpu_options().graphics_api(ql_models::burn::tensor::wgpu::WgpuBackend::Vulkan).init();
+    Some(vulkan.unwrap_or_else(|e| {
+        panic!("wgpu: no Vulkan adapter ({e}). {INSTALL}")
+    }))
+}
+
 #[test]
 fn every_backend_gives_the_same_logits_for_the_same_weights() {
     assert_eq!(Backend::enabled(), Backend::ALL.to_vec(), "this test crate builds ql-models with every backend");
@@ -37,13 +55,10 @@ fn every_backend_gives_the_same_logits_for_the_same_weights() {
     ql_models::init_seeded(&flex, 21, || config.init(&flex)).save_file(&weights).expect("save");
     let reference = logits(&config, &weights, &flex);
     for backend in [Backend::NdArray, Backend::Wgpu] {
-        let device = backend.device().expect("enabled");
+        let device = wgpu_on_vulkan(backend).unwrap_or_else(|| backend.device().expect("enabled"));
         let out = std::panic::catch_unwind(AssertUnwindSafe(|| logits(&config, &weights, &device))).unwrap_or_else(|e| {
             let why = e.downcast_ref::<String>().cloned().or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default();
-            panic!(
-                "{backend}: the backend failed ({why}). For wgpu on a machine without a GPU, install Mesa's \
-                 lavapipe (`apt-get install mesa-vulkan-drivers`), as `.ci/run` does."
-            )
+            panic!("{backend}: the backend failed ({why}). {INSTALL}")
         });
         let diff = reference.iter().zip(&out).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
         eprintln!("{backend}: max |logit − flex| = {diff:e}");
