@@ -59,7 +59,11 @@ impl Backend {
 
     /// The backend's device (without autodiff; call `.autodiff()` on it to train).
     ///
-    /// The wgpu device is lazy: a machine without an adapter fails at its first tensor.
+    /// The wgpu device is lazy: a machine without an adapter fails at its first tensor. Its
+    /// graphics API is wgpu's automatic choice, which on Linux falls back to OpenGL when Vulkan
+    /// has no adapter; with Mesa's OpenGL (llvmpipe) that ran the backend-parity test's model
+    /// not at all (it hung), so that test asks for Vulkan explicitly
+    /// (`Device::wgpu_options().graphics_api(WgpuBackend::Vulkan)`).
     ///
     /// # Errors
     /// [`ModelError::Backend`] if this build lacks the backend's feature.

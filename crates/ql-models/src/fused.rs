@@ -14,7 +14,7 @@
 //! feature), and keeps what its backward pass needs.
 //!
 //! **Attention** ([`sdpa`]) runs on the host, one task per head: `P = softmax(s · q kᵀ)`
-//! (masked) and `O = P v`, with the matrix products of [`crate::gemm`] into buffers the
+//! (masked) and `O = P v`, with the matrix products of `gemm.rs` into buffers the
 //! operation owns, the `[queries, keys]` weights of all heads kept for the backward pass:
 //!
 //! ```text

@@ -365,7 +365,7 @@ impl AnchorTrainer {
         Ok(())
     }
 
-    /// Writes a checkpoint (see [`checkpoint`](crate::checkpoint)).
+    /// Writes a checkpoint (see [`checkpoint`]).
     ///
     /// # Errors
     /// [`ModelError::Io`] naming the file that failed.
