@@ -25,19 +25,18 @@ fn logits(config: &AnchorModelConfig, weights: &std::path::Path, device: &Device
 /// What a machine without a wgpu adapter lacks.
 const INSTALL: &str = "For wgpu on a machine without a GPU, install Mesa's lavapipe (`apt-get install mesa-vulkan-drivers`), as `.ci/run` does.";
 
-/// On Linux, the wgpu device on the Vulkan API only, or a panic that says what to install.
+/// The backend's device; on Linux, wgpu's on the Vulkan API only, or a panic that says what to
+/// install.
 ///
 /// `Backend::Wgpu`'s default device lets wgpu fall back to OpenGL when Vulkan has no adapter;
 /// on a machine with Mesa's OpenGL but no Vulkan driver this test then hung (at 0% CPU for 15
-/// minutes, 2026-12-20) instead of failing. `None` for the other backends and systems.
-fn wgpu_on_vulkan(backend: Backend) -> Option<Device> {
-    if backend != Backend::Wgpu || !cfg!(target_os = "linux") {
-        return None;
+/// minutes, 2026-12-20) instead of failing.
+fn device(backend: Backend) -> Device {
+    if backend == Backend::Wgpu && cfg!(target_os = "linux") {
+        let vulkan = Device::wgpu_options().graphics_api(ql_models::burn::tensor::wgpu::WgpuBackend::Vulkan).init();
+        return vulkan.unwrap_or_else(|e| panic!("wgpu: no Vulkan adapter ({e}). {INSTALL}"));
     }
-    let vulkan = Device::wgpu_options().graphics_api(ql_models::burn::tensor::wgpu::WgpuBackend::Vulkan).init();
-    Some(vulkan.unwrap_or_else(|e| {
-        panic!("wgpu: no Vulkan adapter ({e}). {INSTALL}")
-    }))
+    backend.device().expect("enabled")
 }
 
 #[test]
@@ -55,7 +54,7 @@ fn every_backend_gives_the_same_logits_for_the_same_weights() {
     ql_models::init_seeded(&flex, 21, || config.init(&flex)).save_file(&weights).expect("save");
     let reference = logits(&config, &weights, &flex);
     for backend in [Backend::NdArray, Backend::Wgpu] {
-        let device = wgpu_on_vulkan(backend).unwrap_or_else(|| backend.device().expect("enabled"));
+        let device = device(backend);
         let out = std::panic::catch_unwind(AssertUnwindSafe(|| logits(&config, &weights, &device))).unwrap_or_else(|e| {
             let why = e.downcast_ref::<String>().cloned().or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_default();
             panic!("{backend}: the backend failed ({why}). {INSTALL}")
