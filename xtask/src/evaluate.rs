@@ -1,5 +1,5 @@
 //! `cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N]
-//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--section KEY] [--release] [--no-docs]`: the paper's Table 1 columns for a
+//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--section KEY] [--release | --quadlink BIN] [--no-docs]`: the paper's Table 1 columns for a
 //! model on a dataset's test split (or, with `--split train`, on what it was trained on).
 //!
 //! For every row of the split of `DIR/manifest.tsv`, `quadlink generate` makes a mesh from the test
@@ -23,7 +23,8 @@
 //! `results:tokenisation-DATASET`.
 //!
 //! The `quadlink` with `generate` is the one `cargo test --workspace --no-run` builds (no second
-//! build of burn), or with `--release` a release build.
+//! build of burn), or with `--release` a release build, or with `--quadlink BIN` that binary,
+//! built by no one (a copy, so that an evaluation can run beside a rebuild of the workspace).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -39,7 +40,7 @@ use crate::bench::{machine, root, target_dir, update_doc_section};
 const QUAD_DOMINANT: f64 = 0.7;
 const CD_BAR: f64 = 0.05;
 
-const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--section KEY] [--ablation] [--release] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
+const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--section KEY] [--ablation] [--release | --quadlink BIN] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
     let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, None, false, true);
@@ -49,6 +50,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     // Decoding settings given here override the model's `decoding.json`.
     let (mut centroid_scale, mut candidates, mut surface_radius, mut quad_margin) = (None, None, None, None);
     let mut skip = 0usize;
+    let mut quadlink = None;
     let (mut tokenisation, mut target, mut max_epochs) = (false, 0.1f64, 200usize);
     let mut it = args.iter();
     while let Some(&flag) = it.next() {
@@ -67,6 +69,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             "--surface-radius" => surface_radius = Some(value()?.to_string()),
             "--quad-margin" => quad_margin = Some(value()?.to_string()),
             "--release" => release = true,
+            "--quadlink" => quadlink = Some(PathBuf::from(value()?)),
             "--split" => split = value()?.to_string(),
             "--ablation" => ablation = true,
             "--tokenisation" => tokenisation = true,
@@ -94,10 +97,19 @@ pub fn run(args: &[&str]) -> Result<()> {
         temperature = Some("0".into());
     }
 
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let build: &[&str] = if release { &["build", "--release", "-p", "ql-cli", "--bin", "quadlink"] } else { &["test", "--workspace", "--no-run"] };
-    ensure!(Command::new(&cargo).args(build).current_dir(root()).status()?.success(), "building quadlink failed");
-    let bin = target_dir().join(if release { "release" } else { "debug" }).join("quadlink");
+    let bin = match quadlink {
+        Some(bin) => {
+            ensure!(!release, "--quadlink names the binary to run; --release would build another");
+            ensure!(bin.is_file(), "--quadlink {}: no such file", bin.display());
+            bin
+        }
+        None => {
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let build: &[&str] = if release { &["build", "--release", "-p", "ql-cli", "--bin", "quadlink"] } else { &["test", "--workspace", "--no-run"] };
+            ensure!(Command::new(&cargo).args(build).current_dir(root()).status()?.success(), "building quadlink failed");
+            target_dir().join(if release { "release" } else { "debug" }).join("quadlink")
+        }
+    };
 
     if ablation {
         return table2(&bin, &model, &data, &name, &split, &rows, &out, docs, &format!("cargo xtask eval {}", args.join(" ")));
