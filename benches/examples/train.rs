@@ -8,7 +8,12 @@
 //!       [--epochs E | --steps N] [--batch B] [--lr X] [--warmup N] [--seed S]
 //!       [--checkpoint-every K] [--topology] [--layout L] [--shared-vocab]
 //!       [--bucket W] [--views K] [--init-from RUN0] [--stop-below X] [--no-checkpoint]
+//!       [--kind-init-std X]
 //! ```
+//!
+//! `--kind-init-std X` (Stage II) starts the link model's kind embedding from a normal of
+//! standard deviation `X` instead of `ql_models::link::KIND_INIT_STD` (0.02); `1` is burn's
+//! default, from which the shipped `models/nano` Stage II was trained.
 //!
 //! `--views K` (Stage I) draws `K` point clouds of each training mesh (seeded; default 1) and
 //! feeds epoch `e` the cloud `e mod K`, so that the encoder cannot learn one fixed sample of a
@@ -74,6 +79,7 @@ struct Args {
     bucket: Option<usize>,
     init_from: Option<PathBuf>,
     views: usize,
+    kind_init_std: Option<f64>,
 }
 
 fn parse() -> Result<Args> {
@@ -104,6 +110,7 @@ fn parse() -> Result<Args> {
         bucket: None,
         init_from: None,
         views: 1,
+        kind_init_std: None,
     };
     let mut it = rest.iter();
     while let Some(flag) = it.next() {
@@ -131,6 +138,7 @@ fn parse() -> Result<Args> {
             "--bucket" => a.bucket = Some(value()?.parse().context("--bucket")?),
             "--init-from" => a.init_from = Some(PathBuf::from(value()?)),
             "--views" => a.views = value()?.parse().context("--views")?,
+            "--kind-init-std" => a.kind_init_std = Some(value()?.parse().context("--kind-init-std")?),
             other => bail!("unknown option `{other}`"),
         }
     }
@@ -138,6 +146,10 @@ fn parse() -> Result<Args> {
     ensure!(a.batch >= 1, "--batch must be at least 1");
     ensure!(a.views >= 1, "--views must be at least 1");
     ensure!(a.views == 1 || a.kind == ModelKind::Anchors, "--views applies to Stage I (anchors) only");
+    if let Some(std) = a.kind_init_std {
+        ensure!(a.kind == ModelKind::Links, "--kind-init-std applies to Stage II (links) only");
+        ensure!(std.is_finite() && std > 0.0, "--kind-init-std must be a finite number above 0, not {std}");
+    }
     Ok(a)
 }
 
@@ -333,6 +345,10 @@ fn main() -> Result<()> {
         c.with_topology(args.topology)
     };
     let link_config = args.preset.links();
+    let link_config = match args.kind_init_std {
+        Some(std) => link_config.with_kind_init_std(Some(std)),
+        None => link_config,
+    };
     let schedule = TripletSchedule::new();
     let n_points = match args.kind {
         ModelKind::Anchors => anchor_config.encoder.n_points,

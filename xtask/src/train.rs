@@ -35,7 +35,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let out = match out {
         Some(out) => out,
         None if no_run_folder => PathBuf::new(),
-        None => bail!("usage: cargo xtask train anchors|links --data DIR --out RUN [--preset nano|tiny|paper] [--backend flex|ndarray|wgpu] [--epochs E | --steps N] [--batch B] [--seed S] [--topology] [--bucket W] [--views K] [--init-from RUN0] [--release]"),
+        None => bail!("usage: cargo xtask train anchors|links --data DIR --out RUN [--preset nano|tiny|paper] [--backend flex|ndarray|wgpu] [--epochs E | --steps N] [--batch B] [--seed S] [--topology] [--bucket W] [--views K] [--init-from RUN0] [--kind-init-std X] [--release]"),
     };
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let build: &[&str] = if release { &["build", "--release", "-p", "ql-benches", "--example", "train"] } else { &["test", "--workspace", "--no-run"] };

@@ -36,7 +36,9 @@ pub const CENTROID: i64 = 1;
 /// gradient vanishes) and escaped after a run-dependent wait: the four-mesh overfitting test
 /// separated at step 200–600 depending on the seed, and on one machine not within 800. At 0.02
 /// (GPT-2's embedding scale) the same seeds separate at step 60–140 (issue 8's note has the
-/// runs). This sets only the initialisation; trained weights load as they are.
+/// runs). This sets only the initialisation; trained weights load as they are. It is the
+/// default of [`LinkModelConfig::kind_init_std`]; 1 gives burn's default, as the shipped
+/// `models/nano` Stage II was trained.
 pub const KIND_INIT_STD: f64 = 0.02;
 
 /// Configuration of [`LinkModel`].
@@ -57,6 +59,11 @@ pub struct LinkModelConfig {
     /// Fourier frequencies of the anchor positions.
     #[config(default = 8)]
     pub n_freqs: usize,
+    /// Standard deviation of the kind embedding's initial weights, [`KIND_INIT_STD`] when
+    /// `None`. Only [`init`](Self::init) reads it. An `Option` so that configurations written
+    /// before it existed (as `models/nano`'s) still load: burn's `Config` gives a missing field
+    /// its default in `new` but not when it reads a file, where only an `Option` may be absent.
+    pub kind_init_std: Option<f64>,
 }
 
 impl LinkModelConfig {
@@ -76,7 +83,7 @@ impl LinkModelConfig {
         LinkModel {
             encoder: self.encoder.init(device),
             input: LinearConfig::new(fourier_width(self.n_freqs), self.width).init(device),
-            kind: EmbeddingConfig::new(2, self.width).with_initializer(Initializer::Normal { mean: 0.0, std: KIND_INIT_STD }).init(device),
+            kind: EmbeddingConfig::new(2, self.width).with_initializer(Initializer::Normal { mean: 0.0, std: self.kind_init_std.unwrap_or(KIND_INIT_STD) }).init(device),
             blocks: (0..self.n_layers).map(|_| block.init(device)).collect(),
             norm: norm(self.width, device),
             output: LinearConfig::new(self.width, self.d_embed).init(device),
@@ -117,5 +124,35 @@ impl LinkModel {
         let e = self.output.forward(layer_norm(&self.norm, x));
         let norm = e.clone().powf_scalar(2.0).sum_dim(2).sqrt().clamp_min(1e-12);
         e / norm
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn kind_weight_std(config: &LinkModelConfig, device: &Device) -> f64 {
+        let model = crate::init_seeded(device, 7, || config.init(device));
+        let w = crate::to_vec(model.kind.weight.val());
+        let mean = w.iter().map(|&x| f64::from(x)).sum::<f64>() / w.len() as f64;
+        (w.iter().map(|&x| (f64::from(x) - mean).powi(2)).sum::<f64>() / w.len() as f64).sqrt()
+    }
+
+    #[test]
+    fn the_kind_embedding_starts_at_its_configured_scale_and_older_configs_load_with_the_default() {
+        let device = crate::Backend::enabled()[0].device().expect("an enabled backend");
+        let config = crate::Preset::Nano.links();
+        assert_eq!(config.kind_init_std, None);
+        // 2 × 128 draws: the sample standard deviation is within 20% of the configured one.
+        for (std, expected) in [(None, KIND_INIT_STD), (Some(1.0), 1.0)] {
+            let got = kind_weight_std(&config.clone().with_kind_init_std(std), &device);
+            assert!((got / expected - 1.0).abs() < 0.2, "configured {std:?}, drawn {got}");
+        }
+        // A configuration written before the field existed (as models/nano's) loads with it.
+        let mut json = serde_json::to_value(&config).expect("serialises");
+        assert!(json.as_object_mut().expect("an object").remove("kind_init_std").is_some());
+        let old = LinkModelConfig::load_binary(json.to_string().as_bytes()).expect("loads");
+        assert_eq!(old.kind_init_std, None);
+        assert_eq!(old.width, config.width);
     }
 }
