@@ -344,11 +344,7 @@ fn main() -> Result<()> {
         let c = args.preset.anchors(vocab.size() as usize);
         c.with_topology(args.topology)
     };
-    let link_config = args.preset.links();
-    let link_config = match args.kind_init_std {
-        Some(std) => link_config.with_kind_init_std(Some(std)),
-        None => link_config,
-    };
+    let link_config = args.preset.links().with_kind_init_std(args.kind_init_std);
     let schedule = TripletSchedule::new();
     let n_points = match args.kind {
         ModelKind::Anchors => anchor_config.encoder.n_points,
