@@ -92,8 +92,9 @@ pub struct Options {
     /// burn backend: flex (CPU), ndarray (CPU) or wgpu (GPU), as built.
     #[arg(long, default_value = "flex")]
     backend: String,
-    /// Threads of the anchor decoder (0: one per core; it uses at most 2). The output is the
-    /// same for every count; 1 suits runs of one process per core.
+    /// Threads (0: one per core): several candidates run side by side, one per thread, and
+    /// the threads left over split one candidate's anchor decoding (it uses at most 2). The
+    /// output is the same for every count; 1 suits runs of one process per core.
     #[arg(long, default_value_t = 0)]
     threads: usize,
 }
@@ -183,6 +184,9 @@ pub fn print_report(r: &serde_json::Value) {
         println!("against the input (normalised to [-1, 1]^3): CD {}, HD {}", f("cd"), f("hd"));
     }
     println!("seconds: stage I {}, stage II {}, stage III {}", f("seconds_stage_1"), f("seconds_stage_2"), f("seconds_stage_3"));
+    if r["candidate_workers"].as_u64().is_some_and(|w| w > 1) {
+        println!("(summed over the candidates, which ran {} at a time in {} s)", r["candidate_workers"], f("seconds_candidates"));
+    }
 }
 
 /// Stages I–III on `input` (a mesh, sampled; or a cloud); `name` names it in errors.
@@ -231,32 +235,45 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         ..AssemblyConfig::default()
     };
     let seeds = candidate_seeds(a.seed, d.candidates);
-    let (mut kept, mut scores, mut quad_ratios, mut seconds) = (Vec::with_capacity(seeds.len()), Vec::with_capacity(seeds.len()), Vec::with_capacity(seeds.len()), [0.0; 3]);
-    for (i, &seed) in seeds.iter().enumerate() {
-        let which = if seeds.len() > 1 { format!(" (candidate {} of {})", i + 1, seeds.len()) } else { String::new() };
-        let sampler = SamplerConfig::new().with_seed(seed).with_temperature(d.temperature).with_top_k(a.top_k).with_top_p(a.top_p).with_threads(a.threads)
+    // Stages I–III of one candidate; it depends on nothing but its seed.
+    let run = |seed: u64, decode_threads: usize| -> Result<Candidate> {
+        let sampler = SamplerConfig::new().with_seed(seed).with_temperature(d.temperature).with_top_k(a.top_k).with_top_p(a.top_p).with_threads(decode_threads)
             .with_surface_radius((d.surface_radius > 0).then_some(d.surface_radius));
-        let bar = spinner(&format!("stage I and II: anchors and their links{which}"))?;
-        let p = model.predict(&cloud, a.topology.map(|t| t as f32 / T_MAX), &sampler)?;
-        bar.finish_and_clear();
-
-        let bar = spinner(&format!("stage III: faces{which}"))?;
+        let prediction = model.predict(&cloud, a.topology.map(|t| t as f32 / T_MAX), &sampler)?;
         let start = Instant::now();
+        let p = &prediction;
         let retrieval = Retrieval::Embeddings { vertices: &p.vertex_embeddings, centroids: &p.centroid_embeddings, dim: p.dim };
         let assembly = assemble(&AssemblyInput { vertices: &p.vertices, centroids: &p.centroids, retrieval }, &config)?;
         // Predicted vertices no face uses are dropped (with exact duplicates; nothing is welded).
         let (unit_mesh, _) = clean(&assembly.mesh, &CleanConfig { weld_tolerance: 0.0 });
-        quad_ratios.push(mesh_stats(&unit_mesh).quad_ratio);
+        let quad_ratio = mesh_stats(&unit_mesh).quad_ratio;
         let score = if seeds.len() > 1 { cloud_distance(&unit_mesh, &positions, a.seed)? } else { None };
-        seconds[0] += p.seconds[0];
-        seconds[1] += p.seconds[1];
-        seconds[2] += start.elapsed().as_secs_f64();
+        let stage_3 = start.elapsed().as_secs_f64();
+        Ok(Candidate { prediction, assembly, unit_mesh, score, quad_ratio, stage_3 })
+    };
+    let start = Instant::now();
+    let (workers, decode_threads) = candidate_workers(a.threads, seeds.len());
+    let candidates = if workers == 1 {
+        let mut out = Vec::with_capacity(seeds.len());
+        for (i, &seed) in seeds.iter().enumerate() {
+            let which = if seeds.len() > 1 { format!(" (candidate {} of {})", i + 1, seeds.len()) } else { String::new() };
+            let bar = spinner(&format!("stages I–III: anchors, links and faces{which}"))?;
+            out.push(run(seed, decode_threads)?);
+            bar.finish_and_clear();
+        }
+        out
+    } else {
+        let bar = spinner(&format!("stages I–III: {} candidates, {workers} at a time", seeds.len()))?;
+        let out = run_parallel(&seeds, workers, |seed| run(seed, decode_threads), &bar)?;
         bar.finish_and_clear();
-        kept.push((p, assembly, unit_mesh));
-        scores.push(score);
-    }
+        out
+    };
+    let seconds_candidates = start.elapsed().as_secs_f64();
+    let scores: Vec<Option<f64>> = candidates.iter().map(|c| c.score).collect();
+    let quad_ratios: Vec<f64> = candidates.iter().map(|c| c.quad_ratio).collect();
+    let seconds = candidates.iter().fold([0.0; 3], |s, c| [s[0] + c.prediction.seconds[0], s[1] + c.prediction.seconds[1], s[2] + c.stage_3]);
     let (chosen, closest) = choose_candidate(&scores, &quad_ratios, d.quad_margin);
-    let (p, assembly, unit_mesh) = kept.swap_remove(chosen);
+    let Candidate { prediction: p, assembly, unit_mesh, .. } = candidates.into_iter().nth(chosen).expect("choose_candidate picks one of the candidates");
     let stage_3 = seconds[2];
 
     let (cd, hd) = if let Some(unit) = unit_input.as_ref().filter(|_| unit_mesh.n_faces() > 0) {
@@ -314,6 +331,8 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "seconds_stage_1": seconds[0],
         "seconds_stage_2": seconds[1],
         "seconds_stage_3": stage_3,
+        "seconds_candidates": seconds_candidates,
+        "candidate_workers": workers,
         "goldberg": goldberg,
     });
     if unit_mesh.n_faces() == 0 {
@@ -443,6 +462,62 @@ fn cloud_distance(mesh: &PolyMesh, cloud: &[Point3<f64>], seed: u64) -> Result<O
     Ok(Some(ql_eval::point_cloud_distance(&samples.points, cloud)?.cd))
 }
 
+/// One candidate's Stages I–III.
+struct Candidate {
+    prediction: ql_models::Prediction,
+    assembly: ql_assembly::Assembly,
+    unit_mesh: PolyMesh,
+    /// Chamfer distance to the encoder's cloud (`None` with one candidate or without faces).
+    score: Option<f64>,
+    quad_ratio: f64,
+    /// Stage III and the score, in seconds.
+    stage_3: f64,
+}
+
+/// How `n` candidates share `threads` (0: one per core): candidates run side by side, one
+/// per worker, and the threads left over split each one's anchor decoding (which gives the
+/// same logits on any count). The nano preset's decoding and Stage III scale worse over
+/// threads than independent candidates do.
+fn candidate_workers(threads: usize, n: usize) -> (usize, usize) {
+    let threads = if threads == 0 { std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get) } else { threads };
+    let workers = threads.min(n).max(1);
+    (workers, if workers == 1 { threads } else { (threads / workers).max(1) })
+}
+
+/// `run` over `seeds` on `workers` threads, the results in the seeds' order (so the choice
+/// among them does not depend on the count); the first error in that order is returned.
+fn run_parallel<T: Send>(seeds: &[u64], workers: usize, run: impl Fn(u64) -> Result<T> + Sync, bar: &indicatif::ProgressBar) -> Result<Vec<T>> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let slots: Vec<std::sync::Mutex<Option<Result<T>>>> = seeds.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    let message = bar.message();
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(&seed) = seeds.get(i) else { break };
+                let result = run(seed);
+                let failed = result.is_err();
+                *slots[i].lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(result);
+                let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                bar.set_message(format!("{message} ({k} done)"));
+                if failed {
+                    // Later candidates are not needed: the error is the answer.
+                    next.store(seeds.len(), std::sync::atomic::Ordering::Relaxed);
+                }
+            });
+        }
+    });
+    let mut out = Vec::with_capacity(seeds.len());
+    for (i, slot) in slots.into_iter().enumerate() {
+        match slot.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
+            Some(result) => out.push(result.with_context(|| format!("candidate {} of {}", i + 1, seeds.len()))?),
+            None => bail!("candidate {} of {} did not run", i + 1, seeds.len()),
+        }
+    }
+    Ok(out)
+}
+
 /// The demo's shape, bundled in the binary: a cylinder with quad sides and triangle-fan caps
 /// (CC0), one of the 47,476 training shapes of the shipped model (`docs/MODEL.md`).
 /// `docs/RESULTS.md` measures the model on shapes it has not seen.
@@ -479,6 +554,30 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn candidates_run_side_by_side_and_leftover_threads_split_their_decoding() {
+        assert_eq!(candidate_workers(1, 16), (1, 1));
+        assert_eq!(candidate_workers(2, 16), (2, 1));
+        assert_eq!(candidate_workers(2, 1), (1, 2));
+        assert_eq!(candidate_workers(8, 3), (3, 2));
+        assert!(candidate_workers(0, 4).0 >= 1);
+    }
+
+    #[test]
+    fn parallel_candidates_come_back_in_order_and_the_first_failure_in_order_is_reported() {
+        let bar = indicatif::ProgressBar::hidden();
+        let seeds: Vec<u64> = (0..9).collect();
+        // Later seeds finish first, so the order is the slots', not the finishing order.
+        let slow_first = |s: u64| -> Result<u64> {
+            std::thread::sleep(std::time::Duration::from_millis(2 * (9 - s)));
+            Ok(s * 10)
+        };
+        assert_eq!(run_parallel(&seeds, 3, slow_first, &bar).unwrap(), (0..9).map(|s| s * 10).collect::<Vec<_>>());
+        let fails = |s: u64| -> Result<u64> { if s == 4 || s == 6 { bail!("seed {s} failed") } else { Ok(s) } };
+        let e = format!("{:#}", run_parallel(&seeds, 2, fails, &bar).unwrap_err());
+        assert!(e.contains("candidate 5 of 9") && e.contains("seed 4 failed"), "{e}");
+    }
 
     #[test]
     fn the_closest_candidate_is_kept_without_a_margin() {

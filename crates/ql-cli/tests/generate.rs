@@ -150,11 +150,23 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     let (best, best_report) = (dir.path().join("best.obj"), dir.path().join("best.json"));
     let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
         .args(["generate", input_path.to_str().unwrap(), "-o", best.to_str().unwrap(), "--model", model.to_str().unwrap()])
-        .args(["--temperature", "1", "--seed", "5", "--candidates", "3", "--json", best_report.to_str().unwrap()])
+        .args(["--temperature", "1", "--seed", "5", "--candidates", "3", "--threads", "3", "--json", best_report.to_str().unwrap()])
         .output()
         .unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let r: Value = serde_json::from_str(&std::fs::read_to_string(&best_report).unwrap()).unwrap();
+    // The three ran side by side; one after another (the reference) they give the same bytes.
+    let (one, one_report) = (dir.path().join("one.obj"), dir.path().join("one.json"));
+    let run_one = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", input_path.to_str().unwrap(), "-o", one.to_str().unwrap(), "--model", model.to_str().unwrap()])
+        .args(["--temperature", "1", "--seed", "5", "--candidates", "3", "--threads", "1", "--json", one_report.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(run_one.status.success(), "{}", String::from_utf8_lossy(&run_one.stderr));
+    let o: Value = serde_json::from_str(&std::fs::read_to_string(&one_report).unwrap()).unwrap();
+    assert_eq!((r["candidate_workers"].as_u64(), o["candidate_workers"].as_u64()), (Some(3), Some(1)), "{r}\n{o}");
+    assert_eq!((&r["candidate_cloud_cd"], &r["candidate_quad_ratio"], &r["chosen"]), (&o["candidate_cloud_cd"], &o["candidate_quad_ratio"], &o["chosen"]));
+    assert_eq!(std::fs::read(&best).unwrap(), std::fs::read(&one).unwrap());
     let scores: Vec<f64> = r["candidate_cloud_cd"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap_or(f64::INFINITY)).collect();
     assert_eq!((r["candidates"].as_u64(), scores.len()), (Some(3), 3), "{r}");
     let chosen = r["chosen"].as_u64().unwrap() as usize;
