@@ -11,6 +11,7 @@ use ql_mesh::io::{PlyEncoding, write_atomic, write_ply_labeled_points};
 use ql_mesh::nalgebra::{Point3, Vector3};
 use ql_mesh::{Normalization, PolyMesh, SampleConfig, estimate_normals, farthest_point_sampling, mesh_stats, read_mesh, sample_surface};
 use ql_models::{Backend, QuadLinkModel, SamplerConfig};
+use rayon::prelude::*;
 use serde_json::json;
 
 use crate::output::{refuse_overwrite, spinner, write_json, write_mesh};
@@ -263,7 +264,8 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         }
         out
     } else {
-        let bar = spinner(&format!("stages I–III: {} candidates, {workers} at a time", seeds.len()))?;
+        let bar = indicatif::ProgressBar::new(seeds.len() as u64)
+            .with_style(indicatif::ProgressStyle::with_template(&format!("{{bar:40}} {{pos}}/{{len}} candidates (stages I–III, {workers} at a time), {{elapsed}}"))?);
         let out = run_parallel(&seeds, workers, |seed| run(seed, decode_threads), &bar)?;
         bar.finish_and_clear();
         out
@@ -274,7 +276,6 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let seconds = candidates.iter().fold([0.0; 3], |s, c| [s[0] + c.prediction.seconds[0], s[1] + c.prediction.seconds[1], s[2] + c.stage_3]);
     let (chosen, closest) = choose_candidate(&scores, &quad_ratios, d.quad_margin);
     let Candidate { prediction: p, assembly, unit_mesh, .. } = candidates.into_iter().nth(chosen).expect("choose_candidate picks one of the candidates");
-    let stage_3 = seconds[2];
 
     let (cd, hd) = if let Some(unit) = unit_input.as_ref().filter(|_| unit_mesh.n_faces() > 0) {
         let bar = spinner("comparing with the input")?;
@@ -330,7 +331,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "candidate_quad_ratio": quad_ratios,
         "seconds_stage_1": seconds[0],
         "seconds_stage_2": seconds[1],
-        "seconds_stage_3": stage_3,
+        "seconds_stage_3": seconds[2],
         "seconds_candidates": seconds_candidates,
         "candidate_workers": workers,
         "goldberg": goldberg,
@@ -484,38 +485,21 @@ fn candidate_workers(threads: usize, n: usize) -> (usize, usize) {
     (workers, if workers == 1 { threads } else { (threads / workers).max(1) })
 }
 
-/// `run` over `seeds` on `workers` threads, the results in the seeds' order (so the choice
-/// among them does not depend on the count); the first error in that order is returned.
+/// `run` over `seeds` on a pool of `workers` threads, the results in the seeds' order (so the
+/// choice among them does not depend on the count); the first error in that order is returned.
 fn run_parallel<T: Send>(seeds: &[u64], workers: usize, run: impl Fn(u64) -> Result<T> + Sync, bar: &indicatif::ProgressBar) -> Result<Vec<T>> {
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    let slots: Vec<std::sync::Mutex<Option<Result<T>>>> = seeds.iter().map(|_| std::sync::Mutex::new(None)).collect();
-    let message = bar.message();
-    std::thread::scope(|scope| {
-        for _ in 0..workers {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                let Some(&seed) = seeds.get(i) else { break };
-                let result = run(seed);
-                let failed = result.is_err();
-                *slots[i].lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(result);
-                let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                bar.set_message(format!("{message} ({k} done)"));
-                if failed {
-                    // Later candidates are not needed: the error is the answer.
-                    next.store(seeds.len(), std::sync::atomic::Ordering::Relaxed);
-                }
-            });
-        }
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(workers).build().context("starting the candidates' threads")?;
+    let results: Vec<Result<T>> = pool.install(|| {
+        seeds
+            .par_iter()
+            .map(|&seed| {
+                let r = run(seed);
+                bar.inc(1);
+                r
+            })
+            .collect()
     });
-    let mut out = Vec::with_capacity(seeds.len());
-    for (i, slot) in slots.into_iter().enumerate() {
-        match slot.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner) {
-            Some(result) => out.push(result.with_context(|| format!("candidate {} of {}", i + 1, seeds.len()))?),
-            None => bail!("candidate {} of {} did not run", i + 1, seeds.len()),
-        }
-    }
-    Ok(out)
+    results.into_iter().enumerate().map(|(i, r)| r.with_context(|| format!("candidate {} of {}", i + 1, seeds.len()))).collect()
 }
 
 /// The demo's shape, bundled in the binary: a cylinder with quad sides and triangle-fan caps
