@@ -83,7 +83,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     ensure!(section.is_none() || !(tokenisation || ablation), "--section names a Table 1 section; --ablation and --tokenisation write their own");
     if tokenisation {
         let data = data.context(USAGE)?;
-        return tokenisation_ablation(&data, target, max_epochs, docs, &format!("cargo xtask eval {}", args.join(" ")));
+        return tokenisation_ablation(&data, target, max_epochs, docs, &recorded_command(args));
     }
     let (model, data) = (model.context(USAGE)?, data.context(USAGE)?);
     let name = data.file_name().map_or("dataset".into(), |n| n.to_string_lossy().into_owned());
@@ -112,7 +112,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     };
 
     if ablation {
-        return table2(&bin, &model, &data, &name, &split, &rows, &out, docs, &format!("cargo xtask eval {}", args.join(" ")));
+        return table2(&bin, &model, &data, &name, &split, &rows, &out, docs, &recorded_command(args));
     }
     let pred_dir = out.join("pred");
     std::fs::create_dir_all(&pred_dir).with_context(|| format!("creating {}", pred_dir.display()))?;
@@ -277,7 +277,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             )?;
         }
     }
-    let command = format!("cargo xtask eval {}", args.join(" "));
+    let command = recorded_command(args);
     // As `generate` resolved them (options, else the model's `decoding.json`), from its report.
     let r0 = &reports[0];
     let decoding = format!(
@@ -297,7 +297,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let body = format!(
         "Model `{}`, {split} split of `{}` ({} shapes{}). {failed} of {} outputs had no face (no CD, HD, IoU for them; they count as failures, not as zeros);{no_iou} \
          {quad_dominant} of {} reach QR ≥ 0.7{reference_note}, and {at_bar} have both QR ≥ 0.7 and CD ≤ 0.05. Metrics in each reference mesh's [-1, 1]^3 frame, 100,000 samples, IoU on 128³ (`quadlink eval`). \
-         Decoding: seed {seed}, {decoding}. Machine: {}. Command: `{command}`.\n\n{md}{goldberg_md}\n",
+         Decoding: seed {seed}, {decoding}. Machine: {}. Command: {command}.\n\n{md}{goldberg_md}\n",
         model.display(),
         data.display(),
         rows.len(),
@@ -376,7 +376,7 @@ fn table2(bin: &Path, model: &Path, data: &Path, name: &str, split: &str, rows: 
     let body = format!(
         "Means over the {} shapes of the {split} split of `{}`. Anchors are each shape's own vertices and face centroids in its [-1, 1]^3 frame; \
          \"model\" retrieves in the learned Stage II embedding of `{}` (its link encoder sees a seeded surface sample of the shape, as many points as it was trained with), \
-         \"euclidean\" by position. CD / HD against the shape with 100k samples, over the shapes with at least one face. Machine: {}. Command: `{command}`.\n\n{md}\n",
+         \"euclidean\" by position. CD / HD against the shape with 100k samples, over the shapes with at least one face. Machine: {}. Command: {command}.\n\n{md}\n",
         rows.len(),
         data.display(),
         model.display(),
@@ -432,7 +432,7 @@ fn tokenisation_ablation(data: &Path, target: f64, max_epochs: usize, docs: bool
     let body = format!(
         "Stage I of the tiny preset trained from the same seed (42), batch 4, learning rate 10⁻³ after 50 warm-up steps, on the {} \
          training shapes of `{}`; an epoch counts once its mean loss is ≤ {target}. Tokens per shape include `<bos>`, `<eos>` and the \
-         pads after `<sep>`; `single` has no centroids, so its sequences are shorter and its task smaller. Machine: {}. Command: `{command}`.\n\n{md}\n",
+         pads after `<sep>`; `single` has no centroids, so its sequences are shorter and its task smaller. Machine: {}. Command: {command}.\n\n{md}\n",
         split_rows(data, "train")?.len(),
         data.display(),
         machine()
@@ -479,9 +479,38 @@ fn split_rows(data: &Path, wanted: &str) -> Result<Vec<Row>> {
     Ok(rows)
 }
 
+/// The command line a results section names, as Markdown code: the arguments as given,
+/// except `--quadlink PATH`, a prebuilt copy of this revision's binary that a reader's machine
+/// does not have. The command without it builds the same binary and gives the same table (the
+/// outputs do not depend on the build); the note says the figures came from such a copy.
+fn recorded_command(args: &[&str]) -> String {
+    let mut kept = Vec::with_capacity(args.len());
+    let mut copy = false;
+    let mut it = args.iter();
+    while let Some(&a) = it.next() {
+        if a == "--quadlink" {
+            copy = true;
+            it.next();
+        } else {
+            kept.push(a);
+        }
+    }
+    let command = format!("`cargo xtask eval {}`", kept.join(" "));
+    if copy { format!("{command} (run with `--quadlink`, a prebuilt copy of this revision's `quadlink`)") } else { command }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_recorded_command_leaves_out_a_prebuilt_binary_and_says_so() {
+        assert_eq!(recorded_command(&["--model", "M", "--data", "D"]), "`cargo xtask eval --model M --data D`");
+        assert_eq!(
+            recorded_command(&["--model", "M", "--quadlink", "/tmp/copy/quadlink", "--no-docs"]),
+            "`cargo xtask eval --model M --no-docs` (run with `--quadlink`, a prebuilt copy of this revision's `quadlink`)"
+        );
+    }
 
     fn manifest_dir(name: &str, manifest: &str) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("xtask-eval-test-{}-{name}", std::process::id()));
