@@ -248,14 +248,14 @@ fn demo_writes_meshes_and_pictures_with_the_shipped_model() {
     }
     // The demo shape (a 6-sided cylinder of 18 side quads and 12 cap triangles, QR 0.6) is one
     // of the shipped model's 47,476 training shapes (docs/MODEL.md). With the model's own
-    // decoding settings (`models/nano/decoding.json`: 32 candidates, the centroid tolerance
+    // decoding settings (`models/nano/decoding.json`: 64 candidates, the centroid tolerance
     // ×100, the surface guide at 32 levels, the quad margin 0.1) it comes back close to the
-    // input as a simpler cylinder, not face for face (measured: candidate 20 of 32, the
+    // input as a simpler cylinder, not face for face (measured: candidate 20 of 64, the
     // closest to the cloud, 8 quads and 9 triangles, QR 0.47, CD 0.0168; no quad-dominant
     // candidate lies within the margin).
     let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     let settings = (r["candidates"].as_u64(), r["centroid_scale"].as_f64(), r["surface_radius"].as_u64(), r["quad_margin"].as_f64());
-    assert_eq!(settings, (Some(32), Some(100.0), Some(32), Some(0.1)), "{r}");
+    assert_eq!(settings, (Some(64), Some(100.0), Some(32), Some(0.1)), "{r}");
     assert!(r["quad_ratio"].as_f64().unwrap() >= 0.4 && r["cd"].as_f64().unwrap() < 0.03, "{r}");
     let mesh = ql_mesh::read_mesh(&out.join("output.obj")).unwrap();
     assert_eq!(mesh.n_faces() as u64, r["faces"].as_u64().unwrap());
