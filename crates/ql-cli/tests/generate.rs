@@ -256,7 +256,9 @@ fn demo_writes_meshes_and_pictures_with_the_shipped_model() {
     let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     let settings = (r["candidates"].as_u64(), r["centroid_scale"].as_f64(), r["surface_radius"].as_u64(), r["quad_margin"].as_f64());
     assert_eq!(settings, (Some(64), Some(100.0), Some(32), Some(0.1)), "{r}");
-    assert!(r["quad_ratio"].as_f64().unwrap() >= 0.4 && r["cd"].as_f64().unwrap() < 0.03, "{r}");
+    // Closer than the 16-candidate demo's mesh (CD 0.0279 against a bound of 0.03), with fewer
+    // quads (QR 0.75 then, against a bound of 0.7): the bounds follow the mesh now kept.
+    assert!(r["quad_ratio"].as_f64().unwrap() >= 0.4 && r["cd"].as_f64().unwrap() < 0.025, "{r}");
     let mesh = ql_mesh::read_mesh(&out.join("output.obj")).unwrap();
     assert_eq!(mesh.n_faces() as u64, r["faces"].as_u64().unwrap());
 }
