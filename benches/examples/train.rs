@@ -271,16 +271,16 @@ fn export(rest: &[String]) -> Result<()> {
                 let n: usize = v.to_string_lossy().parse().with_context(|| format!("--candidates {}", v.display()))?;
                 decoding.insert("candidates".into(), json!(n));
             }
-            "--surface-radius" => {
+            "--surface-radius" | "--fit-radius" => {
                 let v = value()?;
-                let r: u16 = v.to_string_lossy().parse().with_context(|| format!("--surface-radius {}", v.display()))?;
-                ensure!(u32::from(r) < ql_token::LEVELS, "--surface-radius must be below {} levels, not {r}", ql_token::LEVELS);
-                decoding.insert("surface_radius".into(), json!(r));
+                let r: u16 = v.to_string_lossy().parse().with_context(|| format!("{flag} {}", v.display()))?;
+                ensure!(u32::from(r) < ql_token::LEVELS, "{flag} must be below {} levels, not {r}", ql_token::LEVELS);
+                decoding.insert(flag[2..].replace('-', "_"), json!(r));
             }
             other => bail!("unknown option `{other}`"),
         }
     }
-    let usage = "usage: train export --anchors RUN_A --links RUN_L --out MODEL [--full] [--temperature T] [--candidates N] [--centroid-scale F] [--surface-radius R] [--quad-margin F]";
+    let usage = "usage: train export --anchors RUN_A --links RUN_L --out MODEL [--full] [--temperature T] [--candidates N] [--centroid-scale F] [--surface-radius R] [--quad-margin F] [--fit-radius R]";
     // The rules `quadlink generate` applies to these settings (`Decoding::check`), so that an
     // export never writes a `decoding.json` that generate refuses.
     let get = |k: &str| decoding.get(k).and_then(Value::as_f64);

@@ -11,6 +11,8 @@
 //! - [`pcfs`] is the Progressive Candidate Face Selection order, with its cached reference;
 //!   [`retrieval`] the exact top-K search (k-d tree in 3-D, blocked brute force for
 //!   embeddings), with its sorted reference.
+//! - [`fit`] moves an assembled mesh's vertices, faces kept, closer to the point cloud it was
+//!   made from (not in the paper; `quadlink generate --fit-radius`).
 //! - [`oracle_embedding`] builds an embedding that encodes face membership, to test assembly
 //!   without a model.
 //!
@@ -35,7 +37,8 @@
 //!
 //! # What this crate is not for
 //!
-//! It never moves, merges or invents vertices: every face is made of given vertices, and a
+//! [`assemble`] never moves, merges or invents vertices (only the separate [`fit`] moves them,
+//! and only when asked): every face is made of given vertices, and a
 //! centroid that yields no valid face is reported, not patched. It does not fill holes, weld
 //! or orient components beyond the rule in [`assemble`]'s documentation, and it knows nothing
 //! of models: embeddings are plain `f32` rows.
@@ -44,6 +47,7 @@
 
 mod assemble;
 mod error;
+pub mod fit;
 mod oracle;
 pub mod pcfs;
 pub mod retrieval;

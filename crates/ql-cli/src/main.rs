@@ -3,6 +3,7 @@
 
 mod clean;
 mod eval;
+mod fit;
 mod generate;
 mod info;
 mod output;
@@ -145,6 +146,11 @@ enum Command {
         #[arg(long)]
         greedy: bool,
     },
+    /// Move a mesh's vertices, faces kept, closer to a point cloud or another mesh's surface
+    /// (matches pull along the target's normals, each vertex at most --radius levels on every
+    /// axis) and print how far the mesh was from it before and after; what `generate
+    /// --fit-radius` does to its candidates. Not in the paper.
+    Fit(fit::Args),
     /// Render a mesh to a PNG to look at: flat shading, quads blue, triangles orange, larger
     /// polygons green, edges dark, faces seen from behind darker.
     Render {
@@ -207,6 +213,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Tokenize { mesh, mode, shared_vocab, json } => tokens::tokenize(&mesh, mode, shared_vocab, json),
         Command::Detokenize { tokens: input, output } => tokens::detokenize(&input, &output),
         Command::Eval(args) => eval::run(&args),
+        Command::Fit(args) => fit::run(&args),
         Command::Reassemble(args) => reassemble::run(&args),
         Command::Sample { mesh, points, seed, output } => generate::sample(&mesh, points, seed, &output),
         Command::Tri2quad(args) => tri2quad::run(&args),

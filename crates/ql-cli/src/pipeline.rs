@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail, ensure};
+use ql_assembly::fit::{FitConfig, FitReport, fit_to_cloud};
 use ql_assembly::{AssemblyConfig, AssemblyInput, CentroidTolerance, Retrieval, assemble};
 use ql_mesh::clean::{CleanConfig, clean};
 use ql_mesh::io::{PlyEncoding, write_atomic, write_ply_labeled_points};
@@ -90,6 +91,13 @@ pub struct Options {
     /// vertices land off the surface. Default: the model's `decoding.json`, else 0.
     #[arg(long)]
     surface_radius: Option<u16>,
+    /// Move each candidate's vertices (faces kept) to lower its distance to the cloud the
+    /// model was given, each at most this many quantisation levels on every axis
+    /// (`ql_assembly::fit`: matches pull along the cloud's normals, ten iterations); before
+    /// the candidates are compared. 0 turns it off (the paper). Not in the paper. Default: the
+    /// model's `decoding.json`, else 0.
+    #[arg(long)]
+    fit_radius: Option<u16>,
     /// burn backend: flex (CPU), ndarray (CPU) or wgpu (GPU), as built.
     #[arg(long, default_value = "flex")]
     backend: String,
@@ -181,6 +189,17 @@ pub fn print_report(r: &serde_json::Value) {
             }
         );
     }
+    if let Some(fit) = r["fit"].as_object() {
+        let g = |k: &str| fit.get(k).and_then(serde_json::Value::as_f64).map_or("-".into(), |x| format!("{x:.4}"));
+        println!(
+            "fitted to the model's point cloud (at most {} levels): mean distance {} → {}, vertices moved {} on average, {} at most",
+            r["fit_radius"],
+            g("mean_distance_before"),
+            g("mean_distance_after"),
+            g("mean_move"),
+            g("largest_move")
+        );
+    }
     if !r["cd"].is_null() {
         println!("against the input (normalised to [-1, 1]^3): CD {}, HD {}", f("cd"), f("hd"));
     }
@@ -247,10 +266,18 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         let assembly = assemble(&AssemblyInput { vertices: &p.vertices, centroids: &p.centroids, retrieval }, &config)?;
         // Predicted vertices no face uses are dropped (with exact duplicates; nothing is welded).
         let (unit_mesh, _) = clean(&assembly.mesh, &CleanConfig { weld_tolerance: 0.0 });
+        let (unit_mesh, fit) = match d.fit_config() {
+            Some(config) => {
+                let (fitted, report) = fit_to_cloud(&unit_mesh, &positions, &normals, &config)
+                    .with_context(|| format!("{name}: fitting a candidate to the point cloud (--fit-radius 0 leaves it out)"))?;
+                (fitted, Some(report))
+            }
+            None => (unit_mesh, None),
+        };
         let quad_ratio = mesh_stats(&unit_mesh).quad_ratio;
         let score = if seeds.len() > 1 { cloud_distance(&unit_mesh, &positions, a.seed)? } else { None };
         let stage_3 = start.elapsed().as_secs_f64();
-        Ok(Candidate { prediction, assembly, unit_mesh, score, quad_ratio, stage_3 })
+        Ok(Candidate { prediction, assembly, unit_mesh, score, quad_ratio, stage_3, fit })
     };
     let start = Instant::now();
     let (workers, decode_threads) = candidate_workers(a.threads, seeds.len());
@@ -275,7 +302,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let quad_ratios: Vec<f64> = candidates.iter().map(|c| c.quad_ratio).collect();
     let seconds = candidates.iter().fold([0.0; 3], |s, c| [s[0] + c.prediction.seconds[0], s[1] + c.prediction.seconds[1], s[2] + c.stage_3]);
     let (chosen, closest) = choose_candidate(&scores, &quad_ratios, d.quad_margin);
-    let Candidate { prediction: p, assembly, unit_mesh, .. } = candidates.into_iter().nth(chosen).expect("choose_candidate picks one of the candidates");
+    let Candidate { prediction: p, assembly, unit_mesh, fit, .. } = candidates.into_iter().nth(chosen).expect("choose_candidate picks one of the candidates");
 
     let (cd, hd) = if let Some(unit) = unit_input.as_ref().filter(|_| unit_mesh.n_faces() > 0) {
         let bar = spinner("comparing with the input")?;
@@ -309,6 +336,16 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "temperature": d.temperature,
         "centroid_scale": d.centroid_scale,
         "surface_radius": d.surface_radius,
+        "fit_radius": d.fit_radius,
+        // In the model's [-1, 1]^3 frame: the mean distance from the cloud to the kept mesh
+        // before and after the fit, and how far its vertices moved.
+        "fit": fit.map(|f: FitReport| json!({
+            "mean_distance_before": f.mean_distance_before,
+            "mean_distance_after": f.mean_distance_after,
+            "mean_move": f.mean_move,
+            "largest_move": f.largest_move,
+            "moves_undone": f.moves_undone,
+        })),
         "guide_fallbacks": p.generated.guide_fallbacks,
         "tokens": p.generated.tokens.len(),
         "finished": p.generated.finished,
@@ -362,11 +399,13 @@ pub struct Decoding {
     /// How much farther from the cloud than the closest candidate a quad-dominant one may be
     /// and still be kept over it (relative); 0: the closest is kept.
     pub quad_margin: f64,
+    /// How far (quantisation levels, each axis) the vertices may move to fit the cloud; 0: no fit.
+    pub fit_radius: u16,
 }
 
 impl Default for Decoding {
     fn default() -> Self {
-        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0, surface_radius: 0, quad_margin: 0.0 }
+        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0, surface_radius: 0, quad_margin: 0.0, fit_radius: 0 }
     }
 }
 
@@ -387,7 +426,15 @@ impl Decoding {
         self.centroid_scale = a.centroid_scale.unwrap_or(self.centroid_scale);
         self.surface_radius = a.surface_radius.unwrap_or(self.surface_radius);
         self.quad_margin = a.quad_margin.unwrap_or(self.quad_margin);
+        self.fit_radius = a.fit_radius.unwrap_or(self.fit_radius);
         self
+    }
+
+    /// The fit these settings ask for, in the model's frame (a level is 2 / 1024): ten
+    /// iterations, matches up to twice the radius apart. `None` for no fit.
+    fn fit_config(&self) -> Option<FitConfig> {
+        let max_move = f64::from(self.fit_radius) * 2.0 / f64::from(ql_mesh::LEVELS);
+        (self.fit_radius > 0).then(|| FitConfig { iterations: 10, max_move, reject_distance: 2.0 * max_move })
     }
 
     /// Why these settings cannot be used, if they cannot.
@@ -409,6 +456,9 @@ impl Decoding {
         }
         if u32::from(self.surface_radius) >= ql_mesh::LEVELS {
             return Err(format!("--surface-radius must be below {} levels, not {}", ql_mesh::LEVELS, self.surface_radius));
+        }
+        if u32::from(self.fit_radius) >= ql_mesh::LEVELS {
+            return Err(format!("--fit-radius must be below {} levels, not {}", ql_mesh::LEVELS, self.fit_radius));
         }
         Ok(())
     }
@@ -471,8 +521,10 @@ struct Candidate {
     /// Chamfer distance to the encoder's cloud (`None` with one candidate or without faces).
     score: Option<f64>,
     quad_ratio: f64,
-    /// Stage III and the score, in seconds.
+    /// Stage III, the fit and the score, in seconds.
     stage_3: f64,
+    /// What the fit did (`None` without one).
+    fit: Option<FitReport>,
 }
 
 /// How `n` candidates share `threads` (0: one per core): candidates run side by side, one
@@ -561,6 +613,14 @@ mod tests {
         let fails = |s: u64| -> Result<u64> { if s == 4 || s == 6 { bail!("seed {s} failed") } else { Ok(s) } };
         let e = format!("{:#}", run_parallel(&seeds, 2, fails, &bar).unwrap_err());
         assert!(e.contains("candidate 5 of 9") && e.contains("seed 4 failed"), "{e}");
+    }
+
+    #[test]
+    fn the_fit_radius_is_in_levels_of_the_models_frame_and_zero_turns_it_off() {
+        assert_eq!(Decoding::default().fit_config(), None);
+        let c = Decoding { fit_radius: 32, ..Decoding::default() }.fit_config().unwrap();
+        assert_eq!((c.iterations, c.max_move, c.reject_distance), (10, 0.0625, 0.125));
+        assert!(Decoding { fit_radius: 1024, ..Decoding::default() }.check().unwrap_err().contains("--fit-radius"));
     }
 
     #[test]

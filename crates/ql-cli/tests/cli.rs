@@ -473,3 +473,27 @@ fn render_writes_a_png_of_the_mesh_and_never_over_its_input() {
     let bad = run(&["render", mesh.to_str().unwrap(), "-o", png.to_str().unwrap(), "--size", "0,10"]);
     assert!(!bad.status.success());
 }
+
+#[test]
+fn fit_brings_a_jittered_box_back_onto_the_box_and_keeps_its_faces() {
+    let dir = tempfile::tempdir().unwrap();
+    let (truth, jittered, fitted) = (dir.path().join("truth.obj"), dir.path().join("jittered.obj"), dir.path().join("fitted.obj"));
+    let shape = ["primitive", "box", "--size", "2,1.2,0.8", "--segments", "4,3,2"];
+    run_ok(&[&shape[..], &["-o", truth.to_str().unwrap()]].concat());
+    run_ok(&[&shape[..], &["--jitter", "0.1", "--jitter-seed", "2", "-o", jittered.to_str().unwrap()]].concat());
+    let out = run_ok(&["fit", jittered.to_str().unwrap(), "--to", truth.to_str().unwrap(), "-o", fitted.to_str().unwrap(), "--radius", "16", "--json"]);
+    let r: Value = serde_json::from_str(&out).unwrap();
+    let (before, after) = (r["mean_distance_before"].as_f64().unwrap(), r["mean_distance_after"].as_f64().unwrap());
+    assert!(before > 0.003 && after < 0.3 * before, "{r}");
+    // 16 levels of the box's frame (its longest side, 2, spans 1024 levels) on each axis.
+    assert!((r["max_move"].as_f64().unwrap() - 16.0 * 2.0 / 1024.0).abs() < 1e-12, "{r}");
+    assert!(r["largest_move"].as_f64().unwrap() <= 16.0 * 2.0 / 1024.0 * 3f64.sqrt() + 1e-12, "{r}");
+    let faces = |p: &Path| ql_mesh::read_mesh(p).unwrap().faces().map(<[u32]>::to_vec).collect::<Vec<_>>();
+    assert_eq!(faces(&fitted), faces(&jittered));
+    // Never over an input; a radius of 0 levels is refused.
+    let over = run(&["fit", jittered.to_str().unwrap(), "--to", truth.to_str().unwrap(), "-o", jittered.to_str().unwrap()]);
+    assert!(!over.status.success());
+    let zero = run(&["fit", jittered.to_str().unwrap(), "--to", truth.to_str().unwrap(), "-o", dir.path().join("z.obj").to_str().unwrap(), "--radius", "0"]);
+    assert!(!zero.status.success() && String::from_utf8_lossy(&zero.stderr).contains("--radius must be between 1 and 1023 levels"), "{}", String::from_utf8_lossy(&zero.stderr));
+    assert!(!dir.path().join("z.obj").exists());
+}

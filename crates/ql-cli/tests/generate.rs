@@ -145,6 +145,27 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--centroid-scale must be a positive number, not 0"), "{}", String::from_utf8_lossy(&bad.stderr));
     assert!(!dir.path().join("y.obj").exists());
 
+    // The fit keeps the faces and brings the mesh no farther from the cloud; each vertex
+    // moves at most 8 levels (8 · 2 / 1024 on each axis, in the model's frame).
+    let (fitted, fit_report) = (dir.path().join("fitted.obj"), dir.path().join("fitted.json"));
+    let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", input_path.to_str().unwrap(), "-o", fitted.to_str().unwrap(), "--model", model.to_str().unwrap()])
+        .args(["--temperature", "0", "--fit-radius", "8", "--json", fit_report.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(String::from_utf8_lossy(&run.stdout).contains("fitted to the model's point cloud (at most 8 levels)"), "{}", String::from_utf8_lossy(&run.stdout));
+    let f: Value = serde_json::from_str(&std::fs::read_to_string(&fit_report).unwrap()).unwrap();
+    let plain: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert!(plain["fit"].is_null() && plain["fit_radius"].as_u64() == Some(0), "{plain}");
+    assert_eq!((f["fit_radius"].as_u64(), f["quads"].as_u64(), f["faces"].as_u64()), (Some(8), Some(10), Some(10)), "{f}");
+    let (before, after) = (f["fit"]["mean_distance_before"].as_f64().unwrap(), f["fit"]["mean_distance_after"].as_f64().unwrap());
+    assert!(after <= before + 1e-12, "{f}");
+    assert!(f["fit"]["largest_move"].as_f64().unwrap() <= 8.0 * 2.0 / 1024.0 * 3f64.sqrt() + 1e-12, "{f}");
+    assert!(f["cd"].as_f64().unwrap() < 0.01, "{f}");
+    let faces = |m: &ql_mesh::PolyMesh| m.faces().map(<[u32]>::to_vec).collect::<Vec<_>>();
+    assert_eq!(faces(&ql_mesh::read_mesh(&fitted).unwrap()), faces(&ql_mesh::read_mesh(&out).unwrap()));
+
     // Three sampled candidates: the one kept is the first closest to the model's cloud, and
     // its seed is reported; greedy decoding refuses more than one.
     let (best, best_report) = (dir.path().join("best.obj"), dir.path().join("best.json"));
@@ -225,6 +246,11 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     assert_eq!(r.unwrap_or_else(|| panic!("{err}"))["guide_fallbacks"].as_u64(), Some(0));
     let (r, err) = with_file(r#"{"surface_radius": 1024}"#, &[]);
     assert!(r.is_none() && err.contains("--surface-radius must be below 1024 levels, not 1024") && err.contains("decoding.json"), "{err}");
+    let (r, err) = with_file(r#"{"fit_radius": 1024}"#, &[]);
+    assert!(r.is_none() && err.contains("--fit-radius must be below 1024 levels, not 1024") && err.contains("decoding.json"), "{err}");
+    let (r, err) = with_file(r#"{"temperature": 0, "fit_radius": 4}"#, &[]);
+    let r = r.unwrap_or_else(|| panic!("{err}"));
+    assert!(r["fit_radius"].as_u64() == Some(4) && r["fit"]["mean_move"].is_f64(), "{r}");
     let (r, err) = with_file(r#"{"quad_margin": -0.1}"#, &[]);
     assert!(r.is_none() && err.contains("--quad-margin must be a finite number ≥ 0, not -0.1") && err.contains("decoding.json"), "{err}");
     let (r, err) = with_file(r#"{"candidates": 0}"#, &[]);
@@ -249,16 +275,16 @@ fn demo_writes_meshes_and_pictures_with_the_shipped_model() {
     // The demo shape (a 6-sided cylinder of 18 side quads and 12 cap triangles, QR 0.6) is one
     // of the shipped model's 47,476 training shapes (docs/MODEL.md). With the model's own
     // decoding settings (`models/nano/decoding.json`: 64 candidates, the centroid tolerance
-    // ×100, the surface guide at 32 levels, the quad margin 0.1) it comes back close to the
-    // input as a simpler cylinder, not face for face (measured: candidate 20 of 64, the
-    // closest to the cloud, 8 quads and 9 triangles, QR 0.47, CD 0.0168; no quad-dominant
-    // candidate lies within the margin).
+    // ×100, the surface guide at 32 levels, the quad margin 0.1, the fit at 32 levels) it
+    // comes back close to the input as a simpler cylinder, not face for face (measured:
+    // candidate 21 of 64, the closest quad-dominant one within the margin, 12 quads and 4
+    // triangles, QR 0.75, CD 0.0161).
     let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
-    let settings = (r["candidates"].as_u64(), r["centroid_scale"].as_f64(), r["surface_radius"].as_u64(), r["quad_margin"].as_f64());
-    assert_eq!(settings, (Some(64), Some(100.0), Some(32), Some(0.1)), "{r}");
-    // Closer than the 16-candidate demo's mesh (CD 0.0279 against a bound of 0.03), with fewer
-    // quads (QR 0.75 then, against a bound of 0.7): the bounds follow the mesh now kept.
-    assert!(r["quad_ratio"].as_f64().unwrap() >= 0.4 && r["cd"].as_f64().unwrap() < 0.025, "{r}");
+    let settings = (r["candidates"].as_u64(), r["centroid_scale"].as_f64(), r["surface_radius"].as_u64(), r["quad_margin"].as_f64(), r["fit_radius"].as_u64());
+    assert_eq!(settings, (Some(64), Some(100.0), Some(32), Some(0.1), Some(32)), "{r}");
+    // Quad-dominant and closer than the unfitted demo's mesh (8 quads and 9 triangles, QR 0.47,
+    // CD 0.0168, against the bounds of 0.4 and 0.025 then).
+    assert!(r["quad_ratio"].as_f64().unwrap() >= 0.7 && r["cd"].as_f64().unwrap() < 0.02, "{r}");
     let mesh = ql_mesh::read_mesh(&out.join("output.obj")).unwrap();
     assert_eq!(mesh.n_faces() as u64, r["faces"].as_u64().unwrap());
 }
