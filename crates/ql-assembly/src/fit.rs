@@ -46,7 +46,14 @@ pub struct FitConfig {
 
 impl Default for FitConfig {
     fn default() -> Self {
-        Self { iterations: 10, max_move: 0.0625, reject_distance: 0.125 }
+        Self::within(0.0625)
+    }
+}
+
+impl FitConfig {
+    /// Ten iterations, each vertex within `max_move` per axis, matches up to twice that apart.
+    pub fn within(max_move: f64) -> Self {
+        Self { iterations: 10, max_move, reject_distance: 2.0 * max_move }
     }
 }
 
@@ -109,6 +116,7 @@ pub fn fit_to_cloud(mesh: &PolyMesh, points: &[Point3<f64>], normals: &[Vector3<
         return Ok((mesh.clone(), report));
     }
     let tree = KdTree::build(points);
+    let normals: Vec<Vector3<f64>> = normals.iter().map(|n| n.normalize()).collect();
     // Each face's normal as it came (its length twice its area, for a planar face).
     let normals0: Vec<Vector3<f64>> = (0..mesh.n_faces()).map(|f| newell_normal(&mesh.face_positions(f))).collect();
     let mut moves_undone = 0;
@@ -118,15 +126,14 @@ pub fn fit_to_cloud(mesh: &PolyMesh, points: &[Point3<f64>], normals: &[Vector3<
         // Each cloud point's match, computed in parallel and summed in point order.
         let matches: Vec<Option<Pull>> = points
             .par_iter()
-            .zip(normals)
+            .zip(&normals)
             .map(|(p, n)| {
                 let (t, bary, d2) = closest_triangle(p, &positions, &triangles, &boxes)?;
                 let abc = corners(&positions, &triangles[t]);
                 let q = combine(&abc, &bary);
                 let face_normal = (abc[1] - abc[0]).cross(&(abc[2] - abc[0]));
-                let n = n.normalize();
-                let aligned = face_normal.norm() > 0.0 && (face_normal.normalize().dot(&n)).abs() >= MIN_NORMAL_COS;
-                (d2 <= reject2 && aligned).then(|| (t, bary, n * (p - q).dot(&n)))
+                let aligned = face_normal.norm() > 0.0 && (face_normal.normalize().dot(n)).abs() >= MIN_NORMAL_COS;
+                (d2 <= reject2 && aligned).then(|| (t, bary, n * (p - q).dot(n)))
             })
             .collect();
         let mut pull = vec![Vector3::zeros(); positions.len()];
@@ -141,7 +148,7 @@ pub fn fit_to_cloud(mesh: &PolyMesh, points: &[Point3<f64>], normals: &[Vector3<
             if let Some((i, d2)) = tree.nearest(p)
                 && d2 <= reject2
             {
-                let n = normals[i as usize].normalize();
+                let n = normals[i as usize];
                 pull[v] += n * (points[i as usize] - p).dot(&n);
                 weight[v] += 1.0;
             }
@@ -175,11 +182,13 @@ pub fn fit_to_cloud(mesh: &PolyMesh, points: &[Point3<f64>], normals: &[Vector3<
 /// vertex, and with all of them back every face is as the iteration found it, which passed.
 fn undo_folds(mesh: &PolyMesh, normals0: &[Vector3<f64>], previous: &[Point3<f64>], positions: &mut [Point3<f64>]) -> usize {
     let mut undone = 0;
+    let mut corners = Vec::new();
     loop {
         let mut changed = false;
         for (f, n0) in normals0.iter().enumerate() {
             let face = mesh.face(f);
-            let corners: Vec<Point3<f64>> = face.iter().map(|&v| positions[v as usize]).collect();
+            corners.clear();
+            corners.extend(face.iter().map(|&v| positions[v as usize]));
             if newell_normal(&corners).dot(n0) >= MIN_AREA_KEPT * n0.norm_squared() {
                 continue;
             }
@@ -248,6 +257,7 @@ fn mean_distance(positions: &[Point3<f64>], triangles: &[[u32; 3]], points: &[Po
         return 0.0;
     }
     let boxes: Vec<Aabb> = triangles.iter().map(|t| Aabb::of(&corners(positions, t))).collect();
+    // Collected, then summed in point order: the same sum on any thread count.
     let sum: f64 = points
         .par_iter()
         .map(|p| closest_triangle(p, positions, triangles, &boxes).map_or(f64::INFINITY, |(_, _, d2)| d2.sqrt()))

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, ensure};
-use ql_assembly::fit::{FitConfig, fit_to_cloud};
+use ql_assembly::fit::{FitConfig, FitReport, fit_to_cloud};
 use ql_mesh::nalgebra::{Point3, Vector3};
 use ql_mesh::{LEVELS, Normalization, SampleConfig, estimate_normals, read_mesh, sample_surface};
 use serde_json::json;
@@ -43,6 +43,17 @@ pub struct Args {
     json: bool,
 }
 
+/// What a fit did, as `fit` and `generate --json` report it.
+pub fn report_json(r: &FitReport) -> serde_json::Value {
+    json!({
+        "mean_distance_before": r.mean_distance_before,
+        "mean_distance_after": r.mean_distance_after,
+        "mean_move": r.mean_move,
+        "largest_move": r.largest_move,
+        "moves_undone": r.moves_undone,
+    })
+}
+
 pub fn run(a: &Args) -> Result<()> {
     refuse_overwrite(&a.output, &[&a.mesh, &a.to])?;
     ensure!(a.radius > 0 && u32::from(a.radius) < LEVELS, "--radius must be between 1 and {} levels, not {}", LEVELS - 1, a.radius);
@@ -63,22 +74,20 @@ pub fn run(a: &Args) -> Result<()> {
     let frame = Normalization::of_points(&points).with_context(|| format!("{}: no extent to fit to", a.to.display()))?;
     // Levels of the target's frame in the mesh's own units.
     let max_move = f64::from(a.radius) * 2.0 / f64::from(LEVELS) / frame.scale;
-    let config = FitConfig { iterations: a.iterations, max_move, reject_distance: 2.0 * max_move };
+    let config = FitConfig { iterations: a.iterations, ..FitConfig::within(max_move) };
     let (fitted, report) = fit_to_cloud(&mesh, &points, &normals, &config).with_context(|| format!("fitting {} to {}", a.mesh.display(), a.to.display()))?;
     write_mesh(&a.output, &fitted)?;
-    let r = json!({
+    let mut r = json!({
         "mesh": a.mesh.display().to_string(),
         "to": a.to.display().to_string(),
         "points": points.len(),
         "radius": a.radius,
         "max_move": max_move,
         "iterations": a.iterations,
-        "mean_distance_before": report.mean_distance_before,
-        "mean_distance_after": report.mean_distance_after,
-        "mean_move": report.mean_move,
-        "largest_move": report.largest_move,
-        "moves_undone": report.moves_undone,
     });
+    if let (Some(all), serde_json::Value::Object(fit)) = (r.as_object_mut(), report_json(&report)) {
+        all.extend(fit);
+    }
     if a.json {
         println!("{r}");
     } else {

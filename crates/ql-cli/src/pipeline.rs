@@ -339,13 +339,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "fit_radius": d.fit_radius,
         // In the model's [-1, 1]^3 frame: the mean distance from the cloud to the kept mesh
         // before and after the fit, and how far its vertices moved.
-        "fit": fit.map(|f: FitReport| json!({
-            "mean_distance_before": f.mean_distance_before,
-            "mean_distance_after": f.mean_distance_after,
-            "mean_move": f.mean_move,
-            "largest_move": f.largest_move,
-            "moves_undone": f.moves_undone,
-        })),
+        "fit": fit.as_ref().map(crate::fit::report_json),
         "guide_fallbacks": p.generated.guide_fallbacks,
         "tokens": p.generated.tokens.len(),
         "finished": p.generated.finished,
@@ -433,8 +427,7 @@ impl Decoding {
     /// The fit these settings ask for, in the model's frame (a level is 2 / 1024): ten
     /// iterations, matches up to twice the radius apart. `None` for no fit.
     fn fit_config(&self) -> Option<FitConfig> {
-        let max_move = f64::from(self.fit_radius) * 2.0 / f64::from(ql_mesh::LEVELS);
-        (self.fit_radius > 0).then(|| FitConfig { iterations: 10, max_move, reject_distance: 2.0 * max_move })
+        (self.fit_radius > 0).then(|| FitConfig::within(f64::from(self.fit_radius) * 2.0 / f64::from(ql_mesh::LEVELS)))
     }
 
     /// Why these settings cannot be used, if they cannot.
