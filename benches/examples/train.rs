@@ -2,14 +2,21 @@
 //! `cargo xtask data …`. Run by `cargo xtask train`, which also plots the loss curve.
 //!
 //! ```text
-//! train export --anchors RUN_A --links RUN_L --out MODEL [--full]
+//! train export --anchors RUN_A|MODEL/anchors --links RUN_L|MODEL/links --out MODEL2 [--full]
 //! train score --run RUN --data DIR [--split train|test] [--greedy | --mismatched] [--limit N]
-//! train anchors|links --data DIR --out RUN [--preset nano|tiny|paper] [--backend flex|ndarray|wgpu]
+//! train anchors|links --data DIR [--repeat K] [--hold-out N] [--data DIR2 …] --out RUN
+//!       [--preset nano|tiny|paper] [--backend flex|ndarray|wgpu]
 //!       [--epochs E | --steps N] [--batch B] [--lr X] [--warmup N] [--seed S]
 //!       [--checkpoint-every K] [--topology] [--layout L] [--shared-vocab]
-//!       [--bucket W] [--views K] [--init-from RUN0] [--stop-below X] [--no-checkpoint]
+//!       [--bucket W] [--views K] [--init-from RUN0|MODEL/anchors] [--stop-below X] [--no-checkpoint]
 //!       [--kind-init-std X]
 //! ```
+//!
+//! `--data` may be given more than once: the run trains on the training splits of all of
+//! them together. `--repeat K` after a `--data` takes each of that dataset's meshes `K` times
+//! an epoch (default 1; a small dataset mixed into a large one), and `--hold-out N` leaves out
+//! its first `N` training rows, a validation slice that `cargo xtask eval --split train
+//! --limit N` reads.
 //!
 //! `--kind-init-std X` (Stage II) starts the link model's kind embedding from a normal of
 //! standard deviation `X` instead of `ql_models::link::KIND_INIT_STD` (0.02); `1` is burn's
@@ -25,7 +32,9 @@
 //! `--init-from RUN0` starts this run from the last checkpoint of run `RUN0` (its weights and
 //! optimiser state; the model configuration must be the one this command resolves) with this
 //! command's own steps and learning-rate schedule, counted from 0: training on, or fine-tuning,
-//! without touching `RUN0`, which `run.json` names with its step and data.
+//! without touching `RUN0`, which `run.json` names with its step and data. `RUN0` may also be
+//! an exported model's Stage I folder (`models/nano/anchors`): its weights, with a fresh
+//! optimiser state (`"optimizer": "fresh"` in `run.json`).
 //!
 //! `--layout single|dual|dual-separate|single-separate` and `--shared-vocab` pick the anchor
 //! vocabulary (the paper's tokenisation ablation; default: axis-aware `single-separate`).
@@ -59,9 +68,16 @@ use serde_json::{Value, json};
 /// `T_max` of the paper's topology conditioning.
 const T_MAX: f32 = 500.0;
 
+/// One `--data` dataset with its `--repeat` and `--hold-out`.
+struct Source {
+    dir: PathBuf,
+    repeat: usize,
+    hold_out: usize,
+}
+
 struct Args {
     kind: ModelKind,
-    data: PathBuf,
+    data: Vec<Source>,
     out: PathBuf,
     preset: Preset,
     backend: Backend,
@@ -92,7 +108,7 @@ fn parse() -> Result<Args> {
     };
     let mut a = Args {
         kind,
-        data: PathBuf::new(),
+        data: Vec::new(),
         out: PathBuf::new(),
         preset: Preset::Tiny,
         backend: Backend::Flex,
@@ -116,7 +132,17 @@ fn parse() -> Result<Args> {
     while let Some(flag) = it.next() {
         let mut value = || it.next().with_context(|| format!("{flag} needs a value"));
         match flag.as_str() {
-            "--data" => a.data = PathBuf::from(value()?),
+            "--data" => a.data.push(Source { dir: PathBuf::from(value()?), repeat: 1, hold_out: 0 }),
+            "--repeat" | "--hold-out" => {
+                let n: usize = value()?.parse().with_context(|| format!("{flag} needs a count"))?;
+                let source = a.data.last_mut().with_context(|| format!("{flag} applies to the --data before it; give --data first"))?;
+                if flag == "--repeat" {
+                    ensure!(n >= 1, "--repeat must be at least 1");
+                    source.repeat = n;
+                } else {
+                    source.hold_out = n;
+                }
+            }
             "--out" => a.out = PathBuf::from(value()?),
             "--preset" => a.preset = value()?.parse()?,
             "--backend" => a.backend = Backend::from_name(value()?)?,
@@ -142,7 +168,7 @@ fn parse() -> Result<Args> {
             other => bail!("unknown option `{other}`"),
         }
     }
-    ensure!(!a.data.as_os_str().is_empty() && !a.out.as_os_str().is_empty(), "--data DIR and --out RUN are required");
+    ensure!(!a.data.is_empty() && !a.out.as_os_str().is_empty(), "--data DIR and --out RUN are required");
     ensure!(a.batch >= 1, "--batch must be at least 1");
     ensure!(a.views >= 1, "--views must be at least 1");
     ensure!(a.views == 1 || a.kind == ModelKind::Anchors, "--views applies to Stage I (anchors) only");
@@ -197,10 +223,25 @@ fn example_seed(seed: u64, i: usize) -> u64 {
     seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
 }
 
+/// The checkpoint a folder names: a run folder's `checkpoint/`, or the folder itself where it
+/// is one (an exported model's stage folder, such as `models/nano/anchors`); `true` where it
+/// holds weights only, no optimiser state.
+fn checkpoint_of(folder: &Path) -> Result<(PathBuf, bool)> {
+    let dir = if folder.join("checkpoint/checkpoint.json").exists() { folder.join("checkpoint") } else { folder.to_path_buf() };
+    ensure!(
+        dir.join("checkpoint.json").exists(),
+        "{}: neither a run folder (with `checkpoint/`) nor an exported model's stage folder (such as `models/nano/anchors`)",
+        folder.display()
+    );
+    let weights_only = !dir.join("optimizer.bpk").exists();
+    Ok((dir, weights_only))
+}
+
 /// What `run.json` records of the run `--init-from` names, after checking that its last
 /// checkpoint is of this stage, this model configuration and (Stage I) this tokenizer.
 fn parent_run(parent: &Path, kind: ModelKind, model_json: &Value, vocab: Vocab) -> Result<Value> {
-    let checkpoint = parent.join("checkpoint");
+    let (checkpoint, weights_only) = checkpoint_of(parent)?;
+    ensure!(!weights_only || kind == ModelKind::Anchors, "--init-from {}: a Stage II run starts from a run folder's checkpoint only", parent.display());
     let meta = read_meta(&checkpoint, kind).with_context(|| format!("--init-from {}: no checkpoint of this stage to start from", parent.display()))?;
     let config_path = checkpoint.join("config.json");
     let config: Value = serde_json::from_str(&std::fs::read_to_string(&config_path).with_context(|| format!("reading {}", config_path.display()))?)
@@ -220,6 +261,8 @@ fn parent_run(parent: &Path, kind: ModelKind, model_json: &Value, vocab: Vocab) 
         "step": meta.step,
         "data": parent_json["data"],
         "manifest_fnv1a64": parent_json["manifest_fnv1a64"],
+        // Null (left out when runs are compared) where the optimiser state carries over.
+        "optimizer": weights_only.then_some("fresh"),
     }))
 }
 
@@ -280,7 +323,7 @@ fn export(rest: &[String]) -> Result<()> {
             other => bail!("unknown option `{other}`"),
         }
     }
-    let usage = "usage: train export --anchors RUN_A --links RUN_L --out MODEL [--full] [--temperature T] [--candidates N] [--centroid-scale F] [--surface-radius R] [--quad-margin F] [--fit-radius R]";
+    let usage = "usage: train export --anchors RUN_A|MODEL/anchors --links RUN_L|MODEL/links --out MODEL2 [--full] [--temperature T] [--candidates N] [--centroid-scale F] [--surface-radius R] [--quad-margin F] [--fit-radius R]";
     // The rules `quadlink generate` applies to these settings (`Decoding::check`), so that an
     // export never writes a `decoding.json` that generate refuses.
     let get = |k: &str| decoding.get(k).and_then(Value::as_f64);
@@ -293,8 +336,22 @@ fn export(rest: &[String]) -> Result<()> {
     ensure!(margin.is_finite() && margin >= 0.0, "--quad-margin must be a finite number ≥ 0, not {margin}");
     let (anchors, links, out) = (anchors.context(usage)?, links.context(usage)?, out.context(usage)?);
     let device = Backend::Flex.device()?;
-    for (run, kind, name) in [(&anchors, ModelKind::Anchors, "anchors"), (&links, ModelKind::Links, "links")] {
-        ql_models::export_model(&run.join("checkpoint"), &out.join(name), kind, half, &device)?;
+    let stages = [(&anchors, ModelKind::Anchors, "anchors"), (&links, ModelKind::Links, "links")];
+    // Each stage from a run's last checkpoint, or an exported stage again (another model's
+    // Stage II beside a new Stage I; half-precision weights survive the round trip through f32
+    // unchanged), checked before anything is written: `--out` may not be a folder read from.
+    let mut sources = Vec::new();
+    for (run, _, name) in stages {
+        let src = checkpoint_of(run)?.0;
+        let same = |a: &Path, b: &Path| matches!((a.canonicalize(), b.canonicalize()), (Ok(a), Ok(b)) if a == b);
+        for (_, _, other) in stages {
+            let dst = out.join(other);
+            ensure!(!same(&src, &dst) && !same(run, &dst), "--out {}: its `{other}/` is the folder the {name} are read from; export into another folder", out.display());
+        }
+        sources.push(src);
+    }
+    for ((run, kind, name), src) in stages.into_iter().zip(sources) {
+        ql_models::export_model(&src, &out.join(name), kind, half, &device)?;
         for file in ["run.json", "loss.csv"] {
             if run.join(file).exists() {
                 std::fs::copy(run.join(file), out.join(name).join(file)).with_context(|| format!("copying {}", run.join(file).display()))?;
@@ -330,7 +387,25 @@ fn main() -> Result<()> {
         return score(&raw[1..]);
     }
     let args = parse()?;
-    let (rows, manifest_hash) = read_manifest(&args.data)?;
+    // Every dataset's training rows (less its held-out ones), each with its dataset's repeat
+    // count and the index that seeds its point cloud: its place in the training split, after
+    // the earlier datasets' splits, so a held-out slice does not move the other rows' clouds.
+    let mut rows: Vec<(Row, usize, usize)> = Vec::new();
+    let mut sources = Vec::new();
+    let mut offset = 0;
+    for source in &args.data {
+        let (split, hash) = read_manifest(&source.dir)?;
+        let n = split.len();
+        ensure!(source.hold_out < n, "--hold-out {} leaves none of the {n} training rows of {}", source.hold_out, source.dir.display());
+        rows.extend(split.into_iter().enumerate().skip(source.hold_out).map(|(i, row)| (row, source.repeat, offset + i)));
+        offset += n;
+        sources.push(json!({ "data": source.dir.display().to_string(), "manifest_fnv1a64": hash, "repeat": source.repeat, "hold_out": source.hold_out, "rows": n - source.hold_out }));
+    }
+    // One dataset taken as it is is recorded as runs before `--repeat` recorded theirs.
+    let (data_json, manifest_hash) = match (&args.data[..], &sources[..]) {
+        ([one], [s]) if one.repeat == 1 && one.hold_out == 0 => (json!(one.dir.display().to_string()), s["manifest_fnv1a64"].clone()),
+        _ => (Value::Array(sources.clone()), Value::Array(sources.iter().map(|s| s["manifest_fnv1a64"].clone()).collect())),
+    };
     let vocab = args.vocab;
     ensure!(args.stop_below.is_none() || args.kind == ModelKind::Anchors, "--stop-below is for Stage I");
     ensure!(args.bucket.is_none() || args.kind == ModelKind::Anchors, "--bucket is for Stage I (Stage II takes one mesh per step)");
@@ -355,15 +430,15 @@ fn main() -> Result<()> {
     let mut skipped = String::from("id\treason\n");
     let mut anchors = Vec::new();
     let mut links = Vec::new();
-    for (i, row) in rows.iter().enumerate() {
+    for (row, repeat, i) in &rows {
         let mesh = ql_mesh::read_mesh(&row.file)?;
-        let seed = example_seed(args.seed, i);
+        let seed = example_seed(args.seed, *i);
         let built = match args.kind {
             ModelKind::Anchors => AnchorExample::from_mesh_views(&row.id, &mesh, vocab, n_points, seed, anchor_config.decoder.max_tokens, args.views).map(|mut e| {
                 e.topology = row.topology.filter(|_| args.topology);
-                anchors.push(e);
+                anchors.extend(std::iter::repeat_n(e, *repeat));
             }),
-            ModelKind::Links => LinkExample::from_mesh(&row.id, &mesh, n_points, seed, schedule.candidates).map(|e| links.push(e)),
+            ModelKind::Links => LinkExample::from_mesh(&row.id, &mesh, n_points, seed, schedule.candidates).map(|e| links.extend(std::iter::repeat_n(e, *repeat))),
         };
         if let Err(e) = built {
             writeln!(skipped, "{}\t{e}", row.id)?;
@@ -408,7 +483,7 @@ fn main() -> Result<()> {
         "axis_aware": vocab.axis_aware,
         "backend": args.backend.name(),
         "seed": args.seed,
-        "data": args.data.display().to_string(),
+        "data": data_json,
         "manifest_fnv1a64": manifest_hash,
         "training_rows": rows.len(),
         "examples": n_examples,
@@ -489,7 +564,10 @@ fn main() -> Result<()> {
         ModelKind::Anchors => {
             let mut trainer = match &args.init_from {
                 _ if resuming => AnchorTrainer::resume(&checkpoint, &autodiff)?.0,
-                Some(parent) => AnchorTrainer::continue_from(&parent.join("checkpoint"), train_config, &autodiff)?.0,
+                Some(parent) => match checkpoint_of(parent)? {
+                    (dir, true) => AnchorTrainer::fine_tune(&dir, train_config, &autodiff)?.0,
+                    (dir, false) => AnchorTrainer::continue_from(&dir, train_config, &autodiff)?.0,
+                },
                 None => AnchorTrainer::new(anchor_config, vocab, train_config, &autodiff),
             };
             trainer.train(&anchors, vocab, Some(&checkpoint), &mut observe)?;
@@ -561,7 +639,7 @@ fn score(rest: &[String]) -> Result<()> {
     let seed = run_json["seed"].as_u64().context("run.json has no seed")?;
     let device = Backend::Flex.device()?;
     // A run folder keeps its checkpoint in `checkpoint/`; an exported model's `anchors/` is one.
-    let checkpoint = if run.join("checkpoint").is_dir() { run.join("checkpoint") } else { run.clone() };
+    let (checkpoint, _) = checkpoint_of(&run)?;
     let (model, config, vocab, meta) = ql_models::load_anchor_model(&checkpoint, &device)?;
     let (rows, _) = read_split(&data, &split)?;
     println!("id\ttargets\tmean_nll\tfirst_point_nll\tmax_nll\tmax_at{}", if greedy { "\tgreedy_agrees\tgreedy_tokens\ttrue_tokens" } else { "" });

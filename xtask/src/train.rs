@@ -2,7 +2,8 @@
 //! runs the `train` example of `benches/` (see its docs for the run folder and the options,
 //! which are passed on), then plots `RUN/loss.csv` into `RUN/loss.png`.
 //! `cargo xtask train export --anchors RUN_A --links RUN_L --out MODEL [--full]` writes the
-//! model folder `quadlink generate --model` reads (half-precision weights unless `--full`);
+//! model folder `quadlink generate --model` reads (half-precision weights unless `--full`; a
+//! stage may also come from another model folder, `--links models/nano/links`);
 //! `cargo xtask train plot RUN` redraws a run's `loss.png` from its `loss.csv`;
 //! `cargo xtask train score --run RUN --data DIR [--split train|test] [--greedy | --mismatched]` reports a
 //! Stage I checkpoint's teacher-forced loss per mesh (and how far greedy decoding follows it).
@@ -35,7 +36,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let out = match out {
         Some(out) => out,
         None if no_run_folder => PathBuf::new(),
-        None => bail!("usage: cargo xtask train anchors|links --data DIR --out RUN [--preset nano|tiny|paper] [--backend flex|ndarray|wgpu] [--epochs E | --steps N] [--batch B] [--seed S] [--topology] [--bucket W] [--views K] [--init-from RUN0] [--kind-init-std X] [--release]"),
+        None => bail!("usage: cargo xtask train anchors|links --data DIR [--repeat K] [--hold-out N] [--data DIR2 …] --out RUN [--preset nano|tiny|paper] [--backend flex|ndarray|wgpu] [--epochs E | --steps N] [--batch B] [--seed S] [--topology] [--bucket W] [--views K] [--init-from RUN0|MODEL/anchors] [--kind-init-std X] [--release]"),
     };
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let build: &[&str] = if release { &["build", "--release", "-p", "ql-benches", "--example", "train"] } else { &["test", "--workspace", "--no-run"] };

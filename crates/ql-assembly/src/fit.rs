@@ -227,8 +227,8 @@ fn check(points: &[Point3<f64>], normals: &[Vector3<f64>], config: &FitConfig) -
 }
 
 /// The faces as triangles of vertex indices (each face triangulated with its own positions);
-/// triangles of zero area are left out.
-fn triangles_of(mesh: &PolyMesh) -> Vec<[u32; 3]> {
+/// triangles of zero area are left out. What [`closest_triangle`] searches.
+pub fn triangles_of(mesh: &PolyMesh) -> Vec<[u32; 3]> {
     let mut out = Vec::new();
     for f in 0..mesh.n_faces() {
         let face = mesh.face(f);

@@ -327,6 +327,18 @@ impl AnchorTrainer {
         Ok((Self { model: Some(model), optim, model_config, config, step: 0, log: Vec::new(), device: device.clone() }, vocab))
     }
 
+    /// Starts a new run from the weights alone of a checkpoint or of an exported model folder
+    /// ([`export_model`], such as the shipped `models/nano/anchors`), with a fresh optimiser
+    /// state under `config`: fine-tuning a model whose training run is not at hand. Weights
+    /// stored in half precision are cast back to f32. The folder is only read.
+    ///
+    /// # Errors
+    /// As [`load_anchor_model`].
+    pub fn fine_tune(dir: &Path, config: TrainConfig, device: &Device) -> Result<(Self, Vocab), ModelError> {
+        let (model, model_config, vocab, _) = load_anchor_model(dir, device)?;
+        Ok((Self { model: Some(model), optim: config.optimizer(), model_config, config, step: 0, log: Vec::new(), device: device.clone() }, vocab))
+    }
+
     /// One step on `batch`.
     pub fn step(&mut self, batch: &TokenBatch) -> StepLog {
         self.step_with(batch.batch * batch.len, |model, device| anchor_loss(model, batch, device))

@@ -517,6 +517,21 @@ fn half_precision_exports_load_and_give_nearly_the_same_logits() {
     let (la, lb) = (logits(&a), logits(&b));
     let diff = max_abs_diff(&la, &lb);
     assert!(diff > 0.0 && diff < 0.05, "f16 weights moved the logits by {diff}");
+
+    // Fine-tuning from the export (`train anchors --init-from MODEL/anchors`): its weights, a
+    // fresh optimiser. The first step's loss is the export's own loss on the batch, training
+    // lowers it, and the folder is only read.
+    let examples: Vec<AnchorExample> = four_meshes().iter().map(|(n, m)| AnchorExample::from_mesh(n, m, vocab, 64, 1, 128).expect("example")).collect();
+    let batch = TokenBatch::new(&[&examples[0], &examples[1]], vocab);
+    let expected = f64::from(anchor_loss(&b, &batch, &inner).into_scalar::<f32>());
+    let weights = std::fs::read(export.join("model.bpk")).unwrap();
+    let config = TrainConfig::new(3).with_lr(LrSchedule::new().with_lr(1e-3).with_warmup(0));
+    let (mut tuned, tuned_vocab) = AnchorTrainer::fine_tune(&export, config, &device).expect("fine-tune from the export");
+    assert_eq!((tuned.step, tuned_vocab), (0, vocab));
+    let losses: Vec<f64> = (0..3).map(|_| tuned.step(&batch).loss).collect();
+    assert!((losses[0] - expected).abs() < 1e-4 * expected, "first fine-tuning loss {} against the export's {expected}", losses[0]);
+    assert!(losses[2] < losses[0], "three steps on one batch did not lower its loss: {losses:?}");
+    assert_eq!(std::fs::read(export.join("model.bpk")).unwrap(), weights, "the exported folder is only read");
 }
 
 #[test]
