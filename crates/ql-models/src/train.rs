@@ -502,11 +502,28 @@ pub fn embed(model: &LinkModel, example: &LinkExample, device: &Device) -> Vec<f
 }
 
 /// A progress bar for a training run (on stderr): step, loss, learning rate, items per second
-/// and the time left. Pass `|r| progress.observe(r)` to `train`.
+/// and the time left. Pass `|r| progress.observe(r)` to `train`. Where stderr is not a
+/// terminal (a run under `nohup`, its output in a file), the bar is hidden and a plain line is
+/// printed every [`PLAIN_EVERY`] steps instead, with the mean loss and throughput of those steps.
 #[derive(Debug)]
 pub struct Progress {
     bar: indicatif::ProgressBar,
     unit: &'static str,
+    /// Steps, loss sum, items and seconds since the last plain line.
+    window: std::cell::Cell<(usize, f64, usize, f64)>,
+    /// Step seconds observed by this process, and their count (for the time left).
+    timed: std::cell::Cell<(f64, usize)>,
+}
+
+/// Steps between two plain progress lines.
+pub const PLAIN_EVERY: usize = 50;
+
+/// A plain progress line: `step` of `total`, the mean loss and the rate over the steps since
+/// the last line, the learning rate, and the time left at `seconds_per_step`.
+fn plain_line(step: usize, total: usize, mean_loss: f64, lr: f64, rate: f64, unit: &str, seconds_per_step: f64) -> String {
+    let left = (seconds_per_step * total.saturating_sub(step) as f64).round() as u64;
+    let eta = if left >= 3600 { format!("{}h {:02}m", left / 3600, left % 3600 / 60) } else { format!("{}m {:02}s", left / 60, left % 60) };
+    format!("step {step}/{total}  loss {mean_loss:.4}  lr {lr:.2e}  {rate:.0} {unit}/s  ETA {eta}")
 }
 
 impl Progress {
@@ -519,14 +536,29 @@ impl Progress {
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         bar.set_position(done as u64);
-        Self { bar, unit }
+        Self { bar, unit, window: std::cell::Cell::new((0, 0.0, 0, 0.0)), timed: std::cell::Cell::new((0.0, 0)) }
     }
 
-    /// Advances the bar by one step's record.
+    /// Advances the bar by one step's record (or, with the bar hidden, prints a plain line
+    /// every [`PLAIN_EVERY`] steps and at the last).
     pub fn observe(&self, record: &StepLog) {
         let rate = record.items as f64 / record.seconds.max(1e-9);
         self.bar.set_message(format!("loss {:.4}  lr {:.2e}  {rate:.0} {}/s", record.loss, record.lr, self.unit));
         self.bar.inc(1);
+        if !self.bar.is_hidden() {
+            return;
+        }
+        let (n, loss, items, seconds) = self.window.get();
+        let (n, loss, items, seconds) = (n + 1, loss + record.loss, items + record.items, seconds + record.seconds);
+        let (timed, count) = self.timed.get();
+        self.timed.set((timed + record.seconds, count + 1));
+        let (step, total) = (record.step + 1, self.bar.length().unwrap_or(0) as usize);
+        if n >= PLAIN_EVERY || step >= total {
+            eprintln!("{}", plain_line(step, total, loss / n as f64, record.lr, items as f64 / seconds.max(1e-9), self.unit, (timed + record.seconds) / (count + 1) as f64));
+            self.window.set((0, 0.0, 0, 0.0));
+        } else {
+            self.window.set((n, loss, items, seconds));
+        }
     }
 
     /// Closes the bar, leaving its last line.
@@ -538,6 +570,13 @@ impl Progress {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn plain_progress_lines_give_the_step_the_loss_and_the_time_left() {
+        assert_eq!(plain_line(450, 3600, 3.01234, 3.99e-4, 3812.4, "tokens", 1.8), "step 450/3600  loss 3.0123  lr 3.99e-4  3812 tokens/s  ETA 1h 34m");
+        assert_eq!(plain_line(590, 600, 0.5, 1e-3, 10.0, "pairs", 2.0), "step 590/600  loss 0.5000  lr 1.00e-3  10 pairs/s  ETA 0m 20s");
+        assert_eq!(plain_line(600, 600, 0.5, 1e-3, 10.0, "pairs", 2.0), "step 600/600  loss 0.5000  lr 1.00e-3  10 pairs/s  ETA 0m 00s");
+    }
 
     #[test]
     fn unbucketed_batches_are_the_shuffled_epoch_cut_in_runs() {
