@@ -340,10 +340,10 @@ fn export(rest: &[String]) -> Result<()> {
     // Each stage from a run's last checkpoint, or an exported stage again (another model's
     // Stage II beside a new Stage I; half-precision weights survive the round trip through f32
     // unchanged), checked before anything is written: `--out` may not be a folder read from.
+    let same = |a: &Path, b: &Path| matches!((a.canonicalize(), b.canonicalize()), (Ok(a), Ok(b)) if a == b);
     let mut sources = Vec::new();
     for (run, _, name) in stages {
         let src = checkpoint_of(run)?.0;
-        let same = |a: &Path, b: &Path| matches!((a.canonicalize(), b.canonicalize()), (Ok(a), Ok(b)) if a == b);
         for (_, _, other) in stages {
             let dst = out.join(other);
             ensure!(!same(&src, &dst) && !same(run, &dst), "--out {}: its `{other}/` is the folder the {name} are read from; export into another folder", out.display());

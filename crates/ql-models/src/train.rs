@@ -322,9 +322,9 @@ impl AnchorTrainer {
     /// # Errors
     /// As [`resume`](Self::resume).
     pub fn continue_from(dir: &Path, config: TrainConfig, device: &Device) -> Result<(Self, Vocab), ModelError> {
-        let (model, model_config, vocab, _) = load_anchor_model(dir, device)?;
-        let optim = load_optimizer(dir, &config)?;
-        Ok((Self { model: Some(model), optim, model_config, config, step: 0, log: Vec::new(), device: device.clone() }, vocab))
+        let (mut trainer, vocab) = Self::fine_tune(dir, config, device)?;
+        trainer.optim = load_optimizer(dir, &trainer.config)?;
+        Ok((trainer, vocab))
     }
 
     /// Starts a new run from the weights alone of a checkpoint or of an exported model folder
@@ -551,10 +551,11 @@ impl Progress {
         let (n, loss, items, seconds) = self.window.get();
         let (n, loss, items, seconds) = (n + 1, loss + record.loss, items + record.items, seconds + record.seconds);
         let (timed, count) = self.timed.get();
-        self.timed.set((timed + record.seconds, count + 1));
+        let (timed, count) = (timed + record.seconds, count + 1);
+        self.timed.set((timed, count));
         let (step, total) = (record.step + 1, self.bar.length().unwrap_or(0) as usize);
         if n >= PLAIN_EVERY || step >= total {
-            eprintln!("{}", plain_line(step, total, loss / n as f64, record.lr, items as f64 / seconds.max(1e-9), self.unit, (timed + record.seconds) / (count + 1) as f64));
+            eprintln!("{}", plain_line(step, total, loss / n as f64, record.lr, items as f64 / seconds.max(1e-9), self.unit, timed / count as f64));
             self.window.set((0, 0.0, 0, 0.0));
         } else {
             self.window.set((n, loss, items, seconds));
