@@ -1,5 +1,6 @@
 //! `cargo xtask`: project automation. It builds and calls the `quadlink` binary rather than
-//! linking the library crates (ql-mesh's PNG encoder aside), so it stays light to compile.
+//! linking the library crates (ql-mesh aside: its PNG encoder, and reading and writing the
+//! benchmarks' meshes), so it stays light to compile.
 //!
 //! - `cargo xtask bench info [--runs N]`: times `quadlink info` on a generated 1M-face OBJ and
 //!   writes the table into `docs/BENCHMARKS.md`.
@@ -12,6 +13,7 @@
 //!   on the same sample sets.
 //! - `cargo xtask bench assembly`: Stage III on ground-truth anchors in the paper's Table 2
 //!   layout (Euclidean and oracle retrieval × ablations), and its throughput.
+//! - `cargo xtask bench fit [--runs N]`: `quadlink fit` on jittered tori and artist meshes.
 //! - `cargo xtask bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]`: ql-models'
 //!   tiny preset, training and decoding throughput per backend (the `models-bench` example of
 //!   `benches/`), beside the same model in PyTorch on CPU.
@@ -28,6 +30,7 @@
 mod assembly;
 mod bench;
 mod data;
+mod fit;
 mod eval;
 mod evaluate;
 mod models;
@@ -51,6 +54,7 @@ fn main() -> Result<()> {
         ["bench", "eval", rest @ ..] => eval::run(rest),
         ["bench", "assembly", rest @ ..] => assembly::run(rest),
         ["bench", "models", rest @ ..] => models::run(rest),
-        _ => bail!("usage: cargo xtask data artist|goldberg|primitives [options] | train anchors|links|export [options] | eval --model MODEL --data DIR [options] | bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly | bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]"),
+        ["bench", "fit", rest @ ..] => fit::run(rest),
+        _ => bail!("usage: cargo xtask data artist|goldberg|primitives [options] | train anchors|links|export [options] | eval --model MODEL --data DIR [options] | bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly | bench fit [--runs N] [--quadlink BIN] [--no-docs] | bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]"),
     }
 }

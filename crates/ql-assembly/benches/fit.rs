@@ -1,8 +1,8 @@
 //! `ql_assembly::fit` benchmarks: fitting a mesh's vertices to a point cloud at the sizes
 //! `quadlink generate` meets (a candidate of a few dozen faces against the encoder's 2,048
 //! points, which it does for each of its sixty-four candidates) and `quadlink fit` meets (a
-//! 1,152-quad torus against 20,000 points), and the closest-triangle search inside it, with
-//! box pruning and naive.
+//! 1,152-quad torus against 20,000 points), and the closest-triangle search inside it, by the
+//! tree and naive.
 //!
 //! Run with `cargo bench -p ql-assembly --bench fit`; the figures are in `docs/BENCHMARKS.md`.
 
@@ -10,7 +10,8 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use ql_assembly::fit::{Aabb, FitConfig, closest_triangle, closest_triangle_naive, fit_to_cloud, triangles_of};
+use ql_assembly::closest::{TriangleTree, closest_naive};
+use ql_assembly::fit::{FitConfig, fit_to_cloud, triangles_of};
 use ql_mesh::generators::{CylinderParams, TorusParams, cylinder, torus};
 use ql_mesh::nalgebra::{Point3, Vector3};
 use ql_mesh::{PolyMesh, Rng, SampleConfig, sample_surface};
@@ -37,17 +38,20 @@ fn fit(c: &mut Criterion) {
     g.bench_function("cylinder_40_faces_2048_points", |b| b.iter(|| fit_to_cloud(black_box(&small_off), &small_cloud.points, &small_cloud.normals, &config).unwrap()));
     g.bench_function("torus_1152_quads_20000_points", |b| b.iter(|| fit_to_cloud(black_box(&large_off), &large_cloud.points, &large_cloud.normals, &config).unwrap()));
 
-    // One round's search alone: 2,048 points on the torus against its 2,304 triangles, pruned
-    // by boxes and naive (the reference the tests compare it with).
-    let triangles = triangles_of(&large_off);
+    // One round's search alone: 2,048 points on the torus against its 2,304 triangles, by the
+    // tree (built in the timed loop, as the fit builds one every round) and naive (the
+    // reference the tests compare it with).
     let positions = large_off.positions();
-    let boxes: Vec<Aabb> = triangles.iter().map(|t| Aabb::of(&t.map(|v| positions[v as usize]))).collect();
+    let triangles: Vec<[Point3<f64>; 3]> = triangles_of(&large_off).iter().map(|t| t.map(|v| positions[v as usize])).collect();
     let queries: Vec<Point3<f64>> = sample_surface(&large, &SampleConfig { n_points: 2048, seed: 3 }).unwrap().points;
-    g.bench_function("closest_triangle_pruned_2048_points_2304_triangles", |b| {
-        b.iter(|| queries.iter().map(|p| closest_triangle(black_box(p), positions, &triangles, &boxes).unwrap().2).sum::<f64>())
+    g.bench_function("closest_triangle_tree_2048_points_2304_triangles", |b| {
+        b.iter(|| {
+            let tree = TriangleTree::new(black_box(triangles.clone()));
+            queries.iter().map(|p| tree.closest(black_box(p)).unwrap().distance2).sum::<f64>()
+        })
     });
     g.bench_function("closest_triangle_naive_2048_points_2304_triangles", |b| {
-        b.iter(|| queries.iter().map(|p| closest_triangle_naive(black_box(p), positions, &triangles).unwrap().2).sum::<f64>())
+        b.iter(|| queries.iter().map(|p| closest_naive(black_box(&triangles), black_box(p)).unwrap().distance2).sum::<f64>())
     });
     g.finish();
 }

@@ -22,8 +22,8 @@
 //!   pulled onto one plane keeps its faces.
 //!
 //! Every step is a sum in a fixed order, so the result does not depend on the thread count.
-//! [`closest_triangle`] prunes by bounding boxes; [`closest_triangle_naive`] tests every
-//! triangle, and the two give the same triangle.
+//! The closest points come from a [`TriangleTree`] built at every iteration (exact: its
+//! reference, [`closest_naive`](crate::closest::closest_naive), tests every triangle).
 
 use nalgebra::{Point3, Vector3};
 use ql_mesh::kdtree::KdTree;
@@ -31,6 +31,7 @@ use ql_mesh::{PolyMesh, newell_normal, triangulate_polygon};
 use rayon::prelude::*;
 
 use crate::AssemblyError;
+use crate::closest::{TriangleTree, barycentric_point};
 
 /// Configuration of [`fit_to_cloud`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -122,18 +123,18 @@ pub fn fit_to_cloud(mesh: &PolyMesh, points: &[Point3<f64>], normals: &[Vector3<
     let mut moves_undone = 0;
     let reject2 = config.reject_distance * config.reject_distance;
     for _ in 0..config.iterations {
-        let boxes: Vec<Aabb> = triangles.iter().map(|t| Aabb::of(&corners(&positions, t))).collect();
+        let search = tree_of(&positions, &triangles);
         // Each cloud point's match, computed in parallel and summed in point order.
         let matches: Vec<Option<Pull>> = points
             .par_iter()
             .zip(&normals)
             .map(|(p, n)| {
-                let (t, bary, d2) = closest_triangle(p, &positions, &triangles, &boxes)?;
-                let abc = corners(&positions, &triangles[t]);
-                let q = combine(&abc, &bary);
+                let c = search.closest(p)?;
+                let abc = corners(&positions, &triangles[c.triangle]);
+                let q = barycentric_point(&abc, &c.barycentric);
                 let face_normal = (abc[1] - abc[0]).cross(&(abc[2] - abc[0]));
                 let aligned = face_normal.norm() > 0.0 && (face_normal.normalize().dot(n)).abs() >= MIN_NORMAL_COS;
-                (d2 <= reject2 && aligned).then(|| (t, bary, n * (p - q).dot(n)))
+                (c.distance2 <= reject2 && aligned).then(|| (c.triangle, c.barycentric, n * (p - q).dot(n)))
             })
             .collect();
         let mut pull = vec![Vector3::zeros(); positions.len()];
@@ -227,7 +228,7 @@ fn check(points: &[Point3<f64>], normals: &[Vector3<f64>], config: &FitConfig) -
 }
 
 /// The faces as triangles of vertex indices (each face triangulated with its own positions);
-/// triangles of zero area are left out. What [`closest_triangle`] searches.
+/// triangles of zero area are left out. What the fit searches.
 pub fn triangles_of(mesh: &PolyMesh) -> Vec<[u32; 3]> {
     let mut out = Vec::new();
     for f in 0..mesh.n_faces() {
@@ -247,8 +248,9 @@ fn corners(positions: &[Point3<f64>], t: &[u32; 3]) -> [Point3<f64>; 3] {
     t.map(|v| positions[v as usize])
 }
 
-fn combine(abc: &[Point3<f64>; 3], bary: &[f64; 3]) -> Point3<f64> {
-    Point3::from(abc[0].coords * bary[0] + abc[1].coords * bary[1] + abc[2].coords * bary[2])
+/// The closest-point search over `triangles` at `positions`.
+fn tree_of(positions: &[Point3<f64>], triangles: &[[u32; 3]]) -> TriangleTree {
+    TriangleTree::new(triangles.iter().map(|t| corners(positions, t)).collect())
 }
 
 /// Mean distance from the points to the triangles (0 for no points; infinite for no triangles).
@@ -256,151 +258,43 @@ fn mean_distance(positions: &[Point3<f64>], triangles: &[[u32; 3]], points: &[Po
     if points.is_empty() {
         return 0.0;
     }
-    let boxes: Vec<Aabb> = triangles.iter().map(|t| Aabb::of(&corners(positions, t))).collect();
+    let search = tree_of(positions, triangles);
     // Collected, then summed in point order: the same sum on any thread count.
     let sum: f64 = points
         .par_iter()
-        .map(|p| closest_triangle(p, positions, triangles, &boxes).map_or(f64::INFINITY, |(_, _, d2)| d2.sqrt()))
+        .map(|p| search.closest(p).map_or(f64::INFINITY, |c| c.distance2.sqrt()))
         .collect::<Vec<f64>>()
         .iter()
         .sum();
     sum / points.len() as f64
 }
 
-/// An axis-aligned bounding box.
-#[derive(Clone, Copy, Debug)]
-pub struct Aabb {
-    min: Point3<f64>,
-    max: Point3<f64>,
-}
-
-impl Aabb {
-    /// The box of a triangle.
-    pub fn of(abc: &[Point3<f64>; 3]) -> Self {
-        let min = abc[0].inf(&abc[1]).inf(&abc[2]);
-        let max = abc[0].sup(&abc[1]).sup(&abc[2]);
-        Self { min, max }
-    }
-
-    fn distance2(&self, p: &Point3<f64>) -> f64 {
-        let d = (self.min - p).sup(&Vector3::zeros()).sup(&(p - self.max));
-        d.norm_squared()
-    }
-}
-
-/// The closest point of triangle `abc` to `p`, as barycentric weights of `a`, `b`, `c`
-/// (Ericson, *Real-Time Collision Detection*, 5.1.5).
-pub fn closest_on_triangle(p: &Point3<f64>, [a, b, c]: &[Point3<f64>; 3]) -> [f64; 3] {
-    let (ab, ac, ap) = (b - a, c - a, p - a);
-    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return [1.0, 0.0, 0.0];
-    }
-    let bp = p - b;
-    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
-    if d3 >= 0.0 && d4 <= d3 {
-        return [0.0, 1.0, 0.0];
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        let v = d1 / (d1 - d3);
-        return [1.0 - v, v, 0.0];
-    }
-    let cp = p - c;
-    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
-    if d6 >= 0.0 && d5 <= d6 {
-        return [0.0, 0.0, 1.0];
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        let w = d2 / (d2 - d6);
-        return [1.0 - w, 0.0, w];
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && d4 - d3 >= 0.0 && d5 - d6 >= 0.0 {
-        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        return [0.0, 1.0 - w, w];
-    }
-    let denom = 1.0 / (va + vb + vc);
-    let (v, w) = (vb * denom, vc * denom);
-    [1.0 - v - w, v, w]
-}
-
-fn distance2_to(p: &Point3<f64>, positions: &[Point3<f64>], t: &[u32; 3]) -> ([f64; 3], f64) {
-    let abc = corners(positions, t);
-    let bary = closest_on_triangle(p, &abc);
-    (bary, (combine(&abc, &bary) - p).norm_squared())
-}
-
-/// The triangle closest to `p` (the first of equals), the barycentric weights of its closest
-/// point and the squared distance; `None` for no triangles. Skips every triangle whose box is
-/// farther than the best so far; [`closest_triangle_naive`] is its reference.
-pub fn closest_triangle(p: &Point3<f64>, positions: &[Point3<f64>], triangles: &[[u32; 3]], boxes: &[Aabb]) -> Option<(usize, [f64; 3], f64)> {
-    let mut best: Option<(usize, [f64; 3], f64)> = None;
-    for (t, (tri, bb)) in triangles.iter().zip(boxes).enumerate() {
-        if best.is_some_and(|(_, _, d2)| bb.distance2(p) > d2) {
-            continue;
-        }
-        let (bary, d2) = distance2_to(p, positions, tri);
-        if best.is_none_or(|(_, _, b)| d2 < b) {
-            best = Some((t, bary, d2));
-        }
-    }
-    best
-}
-
-/// [`closest_triangle`] by testing every triangle.
-pub fn closest_triangle_naive(p: &Point3<f64>, positions: &[Point3<f64>], triangles: &[[u32; 3]]) -> Option<(usize, [f64; 3], f64)> {
-    let mut best: Option<(usize, [f64; 3], f64)> = None;
-    for (t, tri) in triangles.iter().enumerate() {
-        let (bary, d2) = distance2_to(p, positions, tri);
-        if best.is_none_or(|(_, _, b)| d2 < b) {
-            best = Some((t, bary, d2));
-        }
-    }
-    best
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ql_mesh::generators::{BoxParams, box_mesh};
+    use crate::closest::closest_naive;
+    use ql_mesh::generators::{BoxParams, ConeParams, box_mesh, cone};
     use ql_mesh::{Rng, SampleConfig, sample_surface};
 
     fn uniform(rng: &mut Rng, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * rng.next_f64()
     }
 
+    /// What the fit asks of the tree, on a jittered cone: its vertices, points on the surface
+    /// it came from and points off it. The tree gives the naive search's answer every time.
     #[test]
-    fn the_pruned_search_finds_the_triangle_the_naive_one_finds() {
-        let mesh = box_mesh(&BoxParams { size: [2.0, 1.0, 0.5], segments: [6, 3, 2] }).unwrap();
-        let triangles = triangles_of(&mesh);
-        let boxes: Vec<Aabb> = triangles.iter().map(|t| Aabb::of(&corners(mesh.positions(), t))).collect();
-        let mut rng = Rng::seed_from_u64(7);
-        for _ in 0..2000 {
-            let p = Point3::new(uniform(&mut rng, -1.5, 1.5), uniform(&mut rng, -1.0, 1.0), uniform(&mut rng, -0.8, 0.8));
-            let fast = closest_triangle(&p, mesh.positions(), &triangles, &boxes).unwrap();
-            let naive = closest_triangle_naive(&p, mesh.positions(), &triangles).unwrap();
-            assert_eq!(fast.0, naive.0, "at {p:?}");
-            assert_eq!(fast.2, naive.2);
-        }
-    }
-
-    #[test]
-    fn the_closest_point_on_a_triangle_is_closer_than_any_other_point_of_it() {
-        let abc = [Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.2, 0.0), Point3::new(0.3, 1.0, 0.4)];
-        let mut rng = Rng::seed_from_u64(3);
-        for _ in 0..500 {
-            let p = Point3::new(uniform(&mut rng, -1.0, 2.0), uniform(&mut rng, -1.0, 2.0), uniform(&mut rng, -1.0, 1.0));
-            let bary = closest_on_triangle(&p, &abc);
-            assert!(bary.iter().all(|&b| (-1e-12..=1.0 + 1e-12).contains(&b)) && (bary.iter().sum::<f64>() - 1.0).abs() < 1e-12);
-            let d = (combine(&abc, &bary) - p).norm();
-            for _ in 0..50 {
-                let (u, v) = (uniform(&mut rng, 0.0, 1.0), uniform(&mut rng, 0.0, 1.0));
-                let (u, v) = if u + v > 1.0 { (1.0 - u, 1.0 - v) } else { (u, v) };
-                let other = combine(&abc, &[1.0 - u - v, u, v]);
-                assert!(d <= (other - p).norm() + 1e-12);
-            }
+    fn the_tree_finds_what_testing_every_triangle_finds_on_a_fitted_mesh() {
+        let truth = cone(&ConeParams { radius: 0.7, height: 1.5, radial: 9, rings: 3 }).unwrap();
+        let mut rng = Rng::seed_from_u64(9);
+        let moved = truth.positions().iter().map(|p| p + Vector3::new(uniform(&mut rng, -0.03, 0.03), uniform(&mut rng, -0.03, 0.03), uniform(&mut rng, -0.03, 0.03))).collect();
+        let jittered = PolyMesh::new(moved, truth.faces().map(<[u32]>::to_vec).collect()).unwrap();
+        let triangles: Vec<[Point3<f64>; 3]> = triangles_of(&jittered).iter().map(|t| corners(jittered.positions(), t)).collect();
+        let tree = TriangleTree::new(triangles.clone());
+        let s = sample_surface(&truth, &SampleConfig { n_points: 4000, seed: 1 }).unwrap();
+        let off_surface = s.points.iter().map(|p| p + Vector3::new(uniform(&mut rng, -0.05, 0.05), uniform(&mut rng, -0.05, 0.05), uniform(&mut rng, -0.05, 0.05)));
+        let queries: Vec<Point3<f64>> = jittered.positions().iter().copied().chain(s.points.iter().copied()).chain(off_surface).collect();
+        for p in &queries {
+            assert_eq!(tree.closest(p), closest_naive(&triangles, p), "at {p:?}");
         }
     }
 
@@ -418,8 +312,8 @@ mod tests {
         assert!(report.largest_move <= FitConfig::default().max_move * 3f64.sqrt() + 1e-12);
         // The vertices come back onto the box's surface (they may slide along it: the pulls
         // are along the normals).
-        let tris = triangles_of(&truth);
-        let off = |m: &PolyMesh| m.positions().iter().map(|p| closest_triangle_naive(p, truth.positions(), &tris).unwrap().2.sqrt()).sum::<f64>() / m.n_vertices() as f64;
+        let tris: Vec<[Point3<f64>; 3]> = triangles_of(&truth).iter().map(|t| corners(truth.positions(), t)).collect();
+        let off = |m: &PolyMesh| m.positions().iter().map(|p| closest_naive(&tris, p).unwrap().distance2.sqrt()).sum::<f64>() / m.n_vertices() as f64;
         let (after, before) = (off(&fitted), off(&jittered));
         assert!(after < 0.3 * before, "vertices {after} from the box's surface, {before} before");
         assert_eq!(fitted.faces().collect::<Vec<_>>(), jittered.faces().collect::<Vec<_>>());

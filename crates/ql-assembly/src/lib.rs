@@ -12,7 +12,9 @@
 //!   [`retrieval`] the exact top-K search (k-d tree in 3-D, blocked brute force for
 //!   embeddings), with its sorted reference.
 //! - [`fit`] moves an assembled mesh's vertices, faces kept, closer to the point cloud it was
-//!   made from (not in the paper; `quadlink generate --fit-radius`).
+//!   made from (not in the paper; `quadlink generate --fit-radius`); [`closest`] is its
+//!   exact closest-point search over triangles (a bounding-volume hierarchy), with its naive
+//!   reference.
 //! - [`oracle_embedding`] builds an embedding that encodes face membership, to test assembly
 //!   without a model.
 //!
@@ -46,6 +48,7 @@
 #![deny(missing_docs)]
 
 mod assemble;
+pub mod closest;
 mod error;
 pub mod fit;
 mod oracle;
