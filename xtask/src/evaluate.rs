@@ -1,5 +1,5 @@
 //! `cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N]
-//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--section KEY] [--release | --quadlink BIN] [--no-docs]`: the paper's Table 1 columns for a
+//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--fit-iterations N] [--section KEY] [--release | --quadlink BIN] [--no-docs]`: the paper's Table 1 columns for a
 //! model on a dataset's test split (or, with `--split train`, on what it was trained on).
 //!
 //! For every row of the split of `DIR/manifest.tsv`, `quadlink generate` makes a mesh from the test
@@ -40,7 +40,7 @@ use crate::bench::{machine, root, target_dir, update_doc_section};
 const QUAD_DOMINANT: f64 = 0.7;
 const CD_BAR: f64 = 0.05;
 
-const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--section KEY] [--ablation] [--release | --quadlink BIN] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
+const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--fit-iterations N] [--section KEY] [--ablation] [--release | --quadlink BIN] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
     let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, None, false, true);
@@ -48,7 +48,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let mut ablation = false;
     let mut section = None;
     // Decoding settings given here override the model's `decoding.json`.
-    let (mut centroid_scale, mut candidates, mut surface_radius, mut quad_margin, mut fit_radius) = (None, None, None, None, None);
+    let (mut centroid_scale, mut candidates, mut surface_radius, mut quad_margin, mut fit_radius, mut fit_iterations) = (None, None, None, None, None, None);
     let mut skip = 0usize;
     let mut quadlink = None;
     let (mut tokenisation, mut target, mut max_epochs) = (false, 0.1f64, 200usize);
@@ -69,6 +69,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             "--surface-radius" => surface_radius = Some(value()?.to_string()),
             "--quad-margin" => quad_margin = Some(value()?.to_string()),
             "--fit-radius" => fit_radius = Some(value()?.to_string()),
+            "--fit-iterations" => fit_iterations = Some(value()?.to_string()),
             "--release" => release = true,
             "--quadlink" => quadlink = Some(PathBuf::from(value()?)),
             "--split" => split = value()?.to_string(),
@@ -130,7 +131,7 @@ pub fn run(args: &[&str]) -> Result<()> {
         let mut cmd = Command::new(&bin);
         cmd.arg("generate").arg(&row.file).arg("-o").arg(&pred).arg("--model").arg(&model);
         cmd.args(["--seed", &seed.to_string()]).arg("--json").arg(&report);
-        for (flag, v) in [("--temperature", &temperature), ("--centroid-scale", &centroid_scale), ("--candidates", &candidates), ("--surface-radius", &surface_radius), ("--quad-margin", &quad_margin), ("--fit-radius", &fit_radius)] {
+        for (flag, v) in [("--temperature", &temperature), ("--centroid-scale", &centroid_scale), ("--candidates", &candidates), ("--surface-radius", &surface_radius), ("--quad-margin", &quad_margin), ("--fit-radius", &fit_radius), ("--fit-iterations", &fit_iterations)] {
             if let Some(v) = v {
                 cmd.args([flag, v]);
             }
@@ -294,8 +295,10 @@ pub fn run(args: &[&str]) -> Result<()> {
             Some(r) if r > 0 => format!(", vertices kept within {r} levels of the cloud (surface guide)"),
             _ => String::new(),
         },
-        match r0["fit_radius"].as_u64() {
-            Some(r) if r > 0 => format!(", each candidate's vertices fitted to the cloud, at most {r} levels"),
+        match (r0["fit_radius"].as_u64(), r0["fit_iterations"].as_u64()) {
+            (Some(r), Some(n)) if r > 0 => format!(", each candidate's vertices fitted to the cloud, at most {r} levels, {n} iterations"),
+            // Reports written before the iteration count was a setting: always ten.
+            (Some(r), None) if r > 0 => format!(", each candidate's vertices fitted to the cloud, at most {r} levels"),
             _ => String::new(),
         }
     );

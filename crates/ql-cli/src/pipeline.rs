@@ -93,11 +93,15 @@ pub struct Options {
     surface_radius: Option<u16>,
     /// Move each candidate's vertices (faces kept) to lower its distance to the cloud the
     /// model was given, each at most this many quantisation levels on every axis
-    /// (`ql_assembly::fit`: matches pull along the cloud's normals, ten iterations); before
-    /// the candidates are compared. 0 turns it off (the paper). Not in the paper. Default: the
-    /// model's `decoding.json`, else 0.
+    /// (`ql_assembly::fit`: matches pull along the cloud's normals); before the candidates are
+    /// compared. 0 turns it off (the paper). Not in the paper. Default: the model's
+    /// `decoding.json`, else 0.
     #[arg(long)]
     fit_radius: Option<u16>,
+    /// Iterations of that fit's match-and-move (at least 1). Default: the model's
+    /// `decoding.json`, else 10.
+    #[arg(long)]
+    fit_iterations: Option<u16>,
     /// burn backend: flex (CPU), ndarray (CPU) or wgpu (GPU), as built.
     #[arg(long, default_value = "flex")]
     backend: String,
@@ -192,8 +196,9 @@ pub fn print_report(r: &serde_json::Value) {
     if let Some(fit) = r["fit"].as_object() {
         let g = |k: &str| fit.get(k).and_then(serde_json::Value::as_f64).map_or("-".into(), |x| format!("{x:.4}"));
         println!(
-            "fitted to the model's point cloud (at most {} levels): mean distance {} → {}, vertices moved {} on average, {} at most",
+            "fitted to the model's point cloud (at most {} levels, {} iterations): mean distance {} → {}, vertices moved {} on average, {} at most",
             r["fit_radius"],
+            r["fit_iterations"],
             g("mean_distance_before"),
             g("mean_distance_after"),
             g("mean_move"),
@@ -337,6 +342,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "centroid_scale": d.centroid_scale,
         "surface_radius": d.surface_radius,
         "fit_radius": d.fit_radius,
+        "fit_iterations": d.fit_iterations,
         // In the model's [-1, 1]^3 frame: the mean distance from the cloud to the kept mesh
         // before and after the fit, and how far its vertices moved.
         "fit": fit.as_ref().map(crate::fit::report_json),
@@ -395,11 +401,13 @@ pub struct Decoding {
     pub quad_margin: f64,
     /// How far (quantisation levels, each axis) the vertices may move to fit the cloud; 0: no fit.
     pub fit_radius: u16,
+    /// Iterations of the fit (10 where a `decoding.json` does not say).
+    pub fit_iterations: u16,
 }
 
 impl Default for Decoding {
     fn default() -> Self {
-        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0, surface_radius: 0, quad_margin: 0.0, fit_radius: 0 }
+        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0, surface_radius: 0, quad_margin: 0.0, fit_radius: 0, fit_iterations: 10 }
     }
 }
 
@@ -421,13 +429,15 @@ impl Decoding {
         self.surface_radius = a.surface_radius.unwrap_or(self.surface_radius);
         self.quad_margin = a.quad_margin.unwrap_or(self.quad_margin);
         self.fit_radius = a.fit_radius.unwrap_or(self.fit_radius);
+        self.fit_iterations = a.fit_iterations.unwrap_or(self.fit_iterations);
         self
     }
 
-    /// The fit these settings ask for, in the model's frame (a level is 2 / 1024): ten
-    /// iterations, matches up to twice the radius apart. `None` for no fit.
+    /// The fit these settings ask for, in the model's frame (a level is 2 / 1024): matches up
+    /// to twice the radius apart. `None` for no fit.
     fn fit_config(&self) -> Option<FitConfig> {
-        (self.fit_radius > 0).then(|| FitConfig::within(f64::from(self.fit_radius) * 2.0 / f64::from(ql_mesh::LEVELS)))
+        let within = FitConfig::within(f64::from(self.fit_radius) * 2.0 / f64::from(ql_mesh::LEVELS));
+        (self.fit_radius > 0).then_some(FitConfig { iterations: usize::from(self.fit_iterations), ..within })
     }
 
     /// Why these settings cannot be used, if they cannot.
@@ -452,6 +462,9 @@ impl Decoding {
         }
         if u32::from(self.fit_radius) >= ql_mesh::LEVELS {
             return Err(format!("--fit-radius must be below {} levels, not {}", ql_mesh::LEVELS, self.fit_radius));
+        }
+        if self.fit_iterations == 0 {
+            return Err("--fit-iterations must be at least 1 (--fit-radius 0 turns the fit off)".into());
         }
         Ok(())
     }
@@ -614,6 +627,12 @@ mod tests {
         let c = Decoding { fit_radius: 32, ..Decoding::default() }.fit_config().unwrap();
         assert_eq!((c.iterations, c.max_move, c.reject_distance), (10, 0.0625, 0.125));
         assert!(Decoding { fit_radius: 1024, ..Decoding::default() }.check().unwrap_err().contains("--fit-radius"));
+        let c = Decoding { fit_radius: 32, fit_iterations: 30, ..Decoding::default() }.fit_config().unwrap();
+        assert_eq!((c.iterations, c.max_move), (30, 0.0625));
+        assert!(Decoding { fit_radius: 32, fit_iterations: 0, ..Decoding::default() }.check().unwrap_err().contains("--fit-iterations"));
+        // A decoding file written before the setting existed fits ten times, as it was made with.
+        let old: Decoding = serde_json::from_str(r#"{"temperature": 0.5, "candidates": 64, "fit_radius": 32}"#).unwrap();
+        assert_eq!(old.fit_config().unwrap().iterations, 10);
     }
 
     #[test]

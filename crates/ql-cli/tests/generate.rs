@@ -154,11 +154,11 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
         .output()
         .unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    assert!(String::from_utf8_lossy(&run.stdout).contains("fitted to the model's point cloud (at most 8 levels)"), "{}", String::from_utf8_lossy(&run.stdout));
+    assert!(String::from_utf8_lossy(&run.stdout).contains("fitted to the model's point cloud (at most 8 levels, 10 iterations)"), "{}", String::from_utf8_lossy(&run.stdout));
     let f: Value = serde_json::from_str(&std::fs::read_to_string(&fit_report).unwrap()).unwrap();
     let plain: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert!(plain["fit"].is_null() && plain["fit_radius"].as_u64() == Some(0), "{plain}");
-    assert_eq!((f["fit_radius"].as_u64(), f["quads"].as_u64(), f["faces"].as_u64()), (Some(8), Some(10), Some(10)), "{f}");
+    assert_eq!((f["fit_radius"].as_u64(), f["fit_iterations"].as_u64(), f["quads"].as_u64(), f["faces"].as_u64()), (Some(8), Some(10), Some(10), Some(10)), "{f}");
     let (before, after) = (f["fit"]["mean_distance_before"].as_f64().unwrap(), f["fit"]["mean_distance_after"].as_f64().unwrap());
     assert!(after <= before + 1e-12, "{f}");
     assert!(f["fit"]["largest_move"].as_f64().unwrap() <= 8.0 * 2.0 / 1024.0 * 3f64.sqrt() + 1e-12, "{f}");
