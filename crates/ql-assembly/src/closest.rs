@@ -233,6 +233,7 @@ fn build(items: &mut [([Point3<f64>; 3], usize)], offset: usize, n: usize, nodes
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
     use ql_mesh::Rng;
 
     fn uniform(rng: &mut Rng, lo: f64, hi: f64) -> f64 {
@@ -314,6 +315,37 @@ mod tests {
                 let t = uniform(&mut rng, 0.0, 6.0);
                 let p = Point3::new(x0 + t * h, y0 + t * h * 0.7, z + uniform(&mut rng, -0.1, 0.1));
                 assert_eq!(tree.closest(&p), closest_naive(&tris, &p), "at {p:?}");
+            }
+        }
+    }
+
+    /// A corner or query coordinate on a coarse grid, so that many distances tie exactly.
+    fn on_grid() -> impl Strategy<Value = f64> {
+        (-16i32..=16).prop_map(|k| f64::from(k) / 8.0)
+    }
+
+    fn grid_point() -> impl Strategy<Value = Point3<f64>> {
+        (on_grid(), on_grid(), on_grid()).prop_map(|(x, y, z)| Point3::new(x, y, z))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Triangles and points on a grid (shared corners, coplanar neighbours, exact ties):
+        /// the tree gives what testing every triangle gives.
+        #[test]
+        fn the_tree_agrees_with_the_naive_search_on_grid_triangles(
+            corners in prop::collection::vec((grid_point(), grid_point(), grid_point()), 1..80),
+            queries in prop::collection::vec(grid_point(), 1..40),
+        ) {
+            let tris: Vec<[Point3<f64>; 3]> = corners
+                .into_iter()
+                .map(|(a, b, c)| [a, b, c])
+                .filter(|[a, b, c]| (b - a).cross(&(c - a)).norm() > 0.0)
+                .collect();
+            let tree = TriangleTree::new(tris.clone());
+            for p in &queries {
+                prop_assert_eq!(tree.closest(p), closest_naive(&tris, p));
             }
         }
     }
