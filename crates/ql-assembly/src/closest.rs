@@ -175,14 +175,20 @@ impl TriangleTree {
         // that (the test of the shared diagonals fails without it).
         let slack = 64.0 * f64::EPSILON * self.scale.max(p.coords.amax());
         // Depth first: a node's far child waits under its near one, so at most one node a level.
-        let mut stack = [0usize; MAX_DEPTH + 1];
-        let mut top = usize::from(!self.nodes.is_empty());
+        // Each entry carries its box's squared distance, computed once when its parent is split.
+        let mut stack = [(0usize, 0.0f64); MAX_DEPTH + 1];
+        let mut top = 0;
+        if let Some(root) = self.nodes.first() {
+            stack[0] = (0, root.distance2(p));
+            top = 1;
+        }
         while top > 0 {
             top -= 1;
-            let node = &self.nodes[stack[top]];
-            if node.distance2(p) > limit {
+            let (index, box2) = stack[top];
+            if box2 > limit {
                 continue;
             }
+            let node = &self.nodes[index];
             if node.len > 0 {
                 for (abc, t) in &self.triangles[node.start..node.start + node.len] {
                     let c = closest_on(p, abc, *t);
@@ -195,7 +201,8 @@ impl TriangleTree {
                 continue;
             }
             let (l, r) = (node.start, node.start + 1);
-            let (near, far) = if self.nodes[l].distance2(p) <= self.nodes[r].distance2(p) { (l, r) } else { (r, l) };
+            let (dl, dr) = (self.nodes[l].distance2(p), self.nodes[r].distance2(p));
+            let (near, far) = if dl <= dr { ((l, dl), (r, dr)) } else { ((r, dr), (l, dl)) };
             stack[top] = far;
             stack[top + 1] = near;
             top += 2;
