@@ -277,8 +277,8 @@ fn demo_writes_meshes_and_pictures_with_the_shipped_model() {
     // decoding settings (`models/nano/decoding.json`: 64 candidates, the centroid tolerance
     // ×100, the surface guide at 32 levels, the quad margin 0.1, the fit at 32 levels) it
     // comes back close to the input as a simpler cylinder, not face for face (measured:
-    // candidate 21 of 64, the closest quad-dominant one within the margin, 12 quads and 4
-    // triangles, QR 0.75, CD 0.0161).
+    // candidate 10 of 64, the closest quad-dominant one within the margin, 12 quads and 4
+    // triangles, QR 0.75, CD 0.0127; with the Stage I before it, candidate 21, QR 0.75, CD 0.0161).
     let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     let settings = (r["candidates"].as_u64(), r["centroid_scale"].as_f64(), r["surface_radius"].as_u64(), r["quad_margin"].as_f64(), r["fit_radius"].as_u64());
     assert_eq!(settings, (Some(64), Some(100.0), Some(32), Some(0.1), Some(32)), "{r}");
