@@ -320,6 +320,11 @@ fn export(rest: &[String]) -> Result<()> {
                 ensure!(u32::from(r) < ql_token::LEVELS, "{flag} must be below {} levels, not {r}", ql_token::LEVELS);
                 decoding.insert(flag[2..].replace('-', "_"), json!(r));
             }
+            "--refuse-overlaps" => {
+                let v = value()?;
+                let b: bool = v.to_string_lossy().parse().with_context(|| format!("--refuse-overlaps is true or false, not {}", v.display()))?;
+                decoding.insert("refuse_overlaps".into(), json!(b));
+            }
             "--fit-iterations" => {
                 let v = value()?;
                 let n: u16 = v.to_string_lossy().parse().with_context(|| format!("--fit-iterations {}", v.display()))?;
@@ -329,7 +334,7 @@ fn export(rest: &[String]) -> Result<()> {
             other => bail!("unknown option `{other}`"),
         }
     }
-    let usage = "usage: train export --anchors RUN_A|MODEL/anchors --links RUN_L|MODEL/links --out MODEL2 [--full] [--temperature T] [--candidates N] [--centroid-scale F] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--fit-iterations N]";
+    let usage = "usage: train export --anchors RUN_A|MODEL/anchors --links RUN_L|MODEL/links --out MODEL2 [--full] [--temperature T] [--candidates N] [--centroid-scale F] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--fit-iterations N] [--refuse-overlaps true|false]";
     // The rules `quadlink generate` applies to these settings (`Decoding::check`), so that an
     // export never writes a `decoding.json` that generate refuses.
     let get = |k: &str| decoding.get(k).and_then(Value::as_f64);

@@ -1,12 +1,12 @@
 //! `cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N]
-//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--fit-iterations N] [--section KEY] [--release | --quadlink BIN] [--no-docs]`: the paper's Table 1 columns for a
+//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--fit-iterations N] [--refuse-overlaps true|false] [--section KEY] [--release | --quadlink BIN] [--no-docs]`: the paper's Table 1 columns for a
 //! model on a dataset's test split (or, with `--split train`, on what it was trained on).
 //!
 //! For every row of the split of `DIR/manifest.tsv`, `quadlink generate` makes a mesh from the test
 //! mesh (sampled as the model's encoder expects; Goldberg rows with their `T` and the
 //! hexagon-first policy), then `quadlink eval --pairs` measures CD, HD, IoU, QR and EFR against
-//! the test mesh (both normalised by its box, 100,000 samples, IoU on 128³). The per-shape
-//! table, the means and the failures (no face assembled) go to `OUT/table1.csv`,
+//! the test mesh (both normalised by its box, 100,000 samples, IoU on 128³), and the output's
+//! open edges (edges of one face only, from generate's report). The per-shape table, the means and the failures (no face assembled) go to `OUT/table1.csv`,
 //! `OUT/table1.md`, and unless `--no-docs` into the `results:table1-DATASET-SPLIT` section of
 //! `docs/RESULTS.md` (`--section KEY` names another, `results:KEY`, so that a second model's
 //! table on the same split does not replace the first's).
@@ -14,7 +14,8 @@
 //! With `--ablation`, the paper's Table 2 instead: Stage III on each shape's own (ground-truth)
 //! anchors, retrieving in Euclidean space or in the model's learned link embedding, with the
 //! geometric check off, the centroid tolerance off, or both on (`quadlink reassemble`):
-//! recon_sec, recon_rate, face accuracy, CD, HD, into `results:table2-DATASET-SPLIT`.
+//! recon_sec, recon_rate, face accuracy, CD, HD, into `results:table2-DATASET-SPLIT`
+//! (`--refuse-overlaps true` turns on Stage III's overlap rule there too).
 //!
 //! With `--tokenisation [--target 0.1] [--max-epochs 200]` (no `--model`), the paper's
 //! tokenisation ablation at tiny scale: Stage I trained from the same seed on the dataset's
@@ -40,7 +41,7 @@ use crate::bench::{machine, root, target_dir, update_doc_section};
 const QUAD_DOMINANT: f64 = 0.7;
 const CD_BAR: f64 = 0.05;
 
-const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--fit-iterations N] [--section KEY] [--ablation] [--release | --quadlink BIN] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
+const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--fit-iterations N] [--refuse-overlaps true|false] [--section KEY] [--ablation] [--release | --quadlink BIN] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
     let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, None, false, true);
@@ -50,6 +51,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     // Decoding settings given here override the model's `decoding.json`.
     let (mut centroid_scale, mut candidates, mut surface_radius, mut quad_margin, mut fit_radius, mut fit_iterations) = (None, None, None, None, None, None);
     let mut skip = 0usize;
+    let mut refuse_overlaps = None;
     let mut quadlink = None;
     let (mut tokenisation, mut target, mut max_epochs) = (false, 0.1f64, 200usize);
     let mut it = args.iter();
@@ -70,6 +72,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             "--quad-margin" => quad_margin = Some(value()?.to_string()),
             "--fit-radius" => fit_radius = Some(value()?.to_string()),
             "--fit-iterations" => fit_iterations = Some(value()?.to_string()),
+            "--refuse-overlaps" => refuse_overlaps = Some(value()?.parse::<bool>().context("--refuse-overlaps is true or false")?.to_string()),
             "--release" => release = true,
             "--quadlink" => quadlink = Some(PathBuf::from(value()?)),
             "--split" => split = value()?.to_string(),
@@ -114,7 +117,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     };
 
     if ablation {
-        return table2(&bin, &model, &data, &name, &split, &rows, &out, docs, &recorded_command(args));
+        return table2(&bin, &model, &data, &name, &split, &rows, &out, refuse_overlaps.as_deref() == Some("true"), docs, &recorded_command(args));
     }
     let pred_dir = out.join("pred");
     std::fs::create_dir_all(&pred_dir).with_context(|| format!("creating {}", pred_dir.display()))?;
@@ -131,7 +134,7 @@ pub fn run(args: &[&str]) -> Result<()> {
         let mut cmd = Command::new(&bin);
         cmd.arg("generate").arg(&row.file).arg("-o").arg(&pred).arg("--model").arg(&model);
         cmd.args(["--seed", &seed.to_string()]).arg("--json").arg(&report);
-        for (flag, v) in [("--temperature", &temperature), ("--centroid-scale", &centroid_scale), ("--candidates", &candidates), ("--surface-radius", &surface_radius), ("--quad-margin", &quad_margin), ("--fit-radius", &fit_radius), ("--fit-iterations", &fit_iterations)] {
+        for (flag, v) in [("--temperature", &temperature), ("--centroid-scale", &centroid_scale), ("--candidates", &candidates), ("--surface-radius", &surface_radius), ("--quad-margin", &quad_margin), ("--fit-radius", &fit_radius), ("--fit-iterations", &fit_iterations), ("--refuse-overlaps", &refuse_overlaps)] {
             if let Some(v) = v {
                 cmd.args([flag, v]);
             }
@@ -164,9 +167,9 @@ pub fn run(args: &[&str]) -> Result<()> {
     }
 
     // Per shape: CD, HD, IoU, QR, EFR (summary columns 3..8), then the generation report.
-    let mut csv = String::from("id,cd,hd,iou,qr,efr,faces,quads,triangles,anchors_vertices,anchors_centroids,tokens,finished,recon_rate,reference_qr\n");
+    let mut csv = String::from("id,cd,hd,iou,qr,efr,faces,quads,triangles,anchors_vertices,anchors_centroids,tokens,finished,recon_rate,reference_qr,boundary_edges\n");
     let mut md = String::from(
-        "| shape | CD ↓ | HD ↓ | IoU ↑ | QR ↑ | EFR ↑ | faces (quads / triangles) | anchors (vertices + centroids) | reference QR |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| shape | CD ↓ | HD ↓ | IoU ↑ | QR ↑ | EFR ↑ | faces (quads / triangles) | open edges | anchors (vertices + centroids) | reference QR |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut sums = [0.0f64; 5];
     let mut counted = 0usize;
@@ -176,6 +179,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     // are all alike), IoU when neither mesh encloses a voxel (an open sheet): their means are
     // over the shapes that have them.
     let (mut efr_counted, mut iou_counted) = (0usize, 0usize);
+    let mut open_edges: Vec<u64> = Vec::new();
     for (row, r) in rows.iter().zip(&reports) {
         let cells = by_id.get(&row.id).map(|f| (3..8).map(|k| f.get(k).cloned().unwrap_or_default()).collect::<Vec<_>>()).unwrap_or_else(|| vec![String::new(); 5]);
         let values: Vec<Option<f64>> = cells.iter().map(|c| c.parse().ok()).collect();
@@ -191,9 +195,15 @@ pub fn run(args: &[&str]) -> Result<()> {
         }
         let u = |k: &str| r[k].to_string();
         let reference_qr = row.reference_qr.map_or(String::new(), |q| format!("{q:.4}"));
+        // Edges of one face only; reports written before it was recorded have none.
+        let open = r["boundary_edges"].as_u64();
+        if let Some(n) = open.filter(|_| r["faces"].as_u64().unwrap_or(0) > 0) {
+            open_edges.push(n);
+        }
+        let open = open.map_or(String::new(), |n| n.to_string());
         writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{reference_qr}",
+            "{},{},{},{},{},{},{},{},{},{},{reference_qr},{open}",
             row.id,
             cells.join(","),
             u("faces"),
@@ -208,7 +218,7 @@ pub fn run(args: &[&str]) -> Result<()> {
         let f = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.4}"));
         writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} | {} ({} / {}) | {} + {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} ({} / {}) | {} | {} + {} | {} |",
             row.id,
             f(values[0]),
             f(values[1]),
@@ -218,6 +228,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             u("faces"),
             u("quads"),
             u("triangles"),
+            if open.is_empty() { "–" } else { &open },
             u("vertices"),
             u("centroids"),
             f(row.reference_qr)
@@ -248,12 +259,13 @@ pub fn run(args: &[&str]) -> Result<()> {
     };
     writeln!(
         md,
-        "| **mean over the {counted} shapes with faces** | **{}** | **{}** | **{}** | **{}** | **{}** | | | {reference_mean} (all {}) |",
+        "| **mean over the {counted} shapes with faces** | **{}** | **{}** | **{}** | **{}** | **{}** | | {} | | {reference_mean} (all {}) |",
         mean(0),
         mean(1),
         mean(2),
         mean(3),
         mean(4),
+        if open_edges.is_empty() { "–".to_string() } else { format!("{:.1}", open_edges.iter().sum::<u64>() as f64 / open_edges.len() as f64) },
         rows.len()
     )?;
     std::fs::write(out.join("table1.csv"), &csv)?;
@@ -283,7 +295,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     // As `generate` resolved them (options, else the model's `decoding.json`), from its report.
     let r0 = &reports[0];
     let decoding = format!(
-        "temperature {}, {} candidate(s) kept by Chamfer distance to the encoder's cloud{}, centroid tolerance ×{}{}{}",
+        "temperature {}, {} candidate(s) kept by Chamfer distance to the encoder's cloud{}, centroid tolerance ×{}{}{}{}",
         r0["temperature"],
         r0["candidates"],
         match r0["quad_margin"].as_f64() {
@@ -300,7 +312,9 @@ pub fn run(args: &[&str]) -> Result<()> {
             // Reports written before the iteration count was a setting: always ten.
             (Some(r), None) if r > 0 => format!(", each candidate's vertices fitted to the cloud, at most {r} levels"),
             _ => String::new(),
-        }
+        },
+        // Reports written before Stage III refused overlapping faces have no such field.
+        if r0["refuse_overlaps"].as_bool() == Some(true) { ", Stage III refusing faces that overlap an admitted face" } else { "" },
     );
     let body = format!(
         "Model `{}`, {split} split of `{}` ({} shapes{}). {failed} of {} outputs had no face (no CD, HD, IoU for them; they count as failures, not as zeros);{no_iou} \
@@ -325,7 +339,7 @@ pub fn run(args: &[&str]) -> Result<()> {
 
 /// Table 2: retrieval space × checks on ground-truth anchors.
 #[allow(clippy::too_many_arguments)]
-fn table2(bin: &Path, model: &Path, data: &Path, name: &str, split: &str, rows: &[Row], out: &Path, docs: bool, command: &str) -> Result<()> {
+fn table2(bin: &Path, model: &Path, data: &Path, name: &str, split: &str, rows: &[Row], out: &Path, refuse_overlaps: bool, docs: bool, command: &str) -> Result<()> {
     let dir = out.join("ablation");
     std::fs::create_dir_all(&dir)?;
     let variants: [(&str, &[&str]); 3] = [("w/o geometry", &["--no-geometry"]), ("w/o centroid", &["--no-centroid"]), ("both checks", &[])];
@@ -344,6 +358,9 @@ fn table2(bin: &Path, model: &Path, data: &Path, name: &str, split: &str, rows: 
                 cmd.arg("reassemble").arg(&row.file).arg("-o").arg(&mesh).args(["--retrieval", retrieval]).arg("--json").arg(&report).args(*flags);
                 if retrieval == "model" {
                     cmd.arg("--model").arg(model);
+                }
+                if refuse_overlaps {
+                    cmd.arg("--refuse-overlaps");
                 }
                 if row.topology.is_some() {
                     cmd.args(["--arities", "6,5"]);
@@ -384,10 +401,11 @@ fn table2(bin: &Path, model: &Path, data: &Path, name: &str, split: &str, rows: 
     let body = format!(
         "Means over the {} shapes of the {split} split of `{}`. Anchors are each shape's own vertices and face centroids in its [-1, 1]^3 frame; \
          \"model\" retrieves in the learned Stage II embedding of `{}` (its link encoder sees a seeded surface sample of the shape, as many points as it was trained with), \
-         \"euclidean\" by position. CD / HD against the shape with 100k samples, over the shapes with at least one face. Machine: {}. Command: {command}.\n\n{md}\n",
+         \"euclidean\" by position{}. CD / HD against the shape with 100k samples, over the shapes with at least one face. Machine: {}. Command: {command}.\n\n{md}\n",
         rows.len(),
         data.display(),
         model.display(),
+        if refuse_overlaps { ". Faces that overlap an admitted face are refused (`--refuse-overlaps`)" } else { "" },
         machine()
     );
     std::fs::write(out.join("table2.md"), &body)?;

@@ -14,7 +14,13 @@
 //!    distance, then centroid index). A face whose vertex set is already present, or that would
 //!    give an edge a third face, is refused; its centroid continues down its own candidate list
 //!    (from where it stopped) and its next passing face re-enters the queue. The output never
-//!    holds a duplicate face or an edge with more than two faces.
+//!    holds a duplicate face or an edge with more than two faces. With
+//!    [`AssemblyConfig::refuse_overlaps`] (off by default, as in the paper) a face that
+//!    overlaps an admitted one is refused too, and its centroid makes no face: the two share
+//!    three or more vertices, or two that are not an edge of both (a triangle inside a quad,
+//!    two quads across each other's diagonal). Faces of a polygon mesh meet in an edge or a
+//!    vertex, so true faces are never refused by it; a model that places two centroids on one
+//!    face loses the second instead of making a face that overlaps the first.
 //!
 //! # Cyclic order and orientation
 //!
@@ -119,6 +125,9 @@ pub struct AssemblyConfig {
     pub centroid: bool,
     /// Centroid tolerances.
     pub tolerance: CentroidTolerance,
+    /// Refuse a face that overlaps an admitted one and leave its centroid without a face
+    /// (module doc, step 4). Not in the paper, whose Algorithm 1 admits it (`false`).
+    pub refuse_overlaps: bool,
 }
 
 impl Default for AssemblyConfig {
@@ -131,6 +140,7 @@ impl Default for AssemblyConfig {
             geometry: true,
             centroid: true,
             tolerance: CentroidTolerance::default(),
+            refuse_overlaps: false,
         }
     }
 }
@@ -209,6 +219,9 @@ pub struct Conflicts {
     pub duplicate_faces: usize,
     /// Faces refused because an edge already had two faces.
     pub overused_edges: usize,
+    /// Faces refused because they overlap an admitted face
+    /// ([`AssemblyConfig::refuse_overlaps`]).
+    pub overlapping_faces: usize,
     /// Refused centroids that then found another face.
     pub resolved: usize,
     /// Refused centroids left without a face.
@@ -216,9 +229,9 @@ pub struct Conflicts {
 }
 
 impl Conflicts {
-    /// Refusals of either kind.
+    /// Refusals of every kind.
     pub fn total(&self) -> usize {
-        self.duplicate_faces + self.overused_edges
+        self.duplicate_faces + self.overused_edges + self.overlapping_faces
     }
 }
 
@@ -392,6 +405,23 @@ fn edge(a: u32, b: u32) -> (u32, u32) {
     (a.min(b), a.max(b))
 }
 
+/// Whether `a` and `b` follow each other in `cycle` (either way round).
+fn consecutive(cycle: &[u32], a: u32, b: u32) -> bool {
+    let n = cycle.len();
+    (0..n).any(|i| edge(cycle[i], cycle[(i + 1) % n]) == edge(a, b))
+}
+
+/// Whether two faces overlap: they share three or more vertices, or two that are not an edge of
+/// both. (Faces of a polygon mesh share an edge, a vertex or nothing.)
+fn overlap(f: &[u32], g: &[u32]) -> bool {
+    let shared: Vec<u32> = f.iter().copied().filter(|v| g.contains(v)).collect();
+    match shared[..] {
+        [] | [_] => false,
+        [a, b] => !(consecutive(f, a, b) && consecutive(g, a, b)),
+        _ => true,
+    }
+}
+
 /// Assembles polygon faces from predicted vertices and centroids (module doc).
 ///
 /// # Errors
@@ -471,6 +501,8 @@ pub fn assemble(input: &AssemblyInput<'_>, config: &AssemblyConfig) -> Result<As
     let mut admitted: Vec<Option<Vec<u32>>> = vec![None; n_c];
     let mut sets: HashSet<Vec<u32>> = HashSet::new();
     let mut edge_faces: HashMap<(u32, u32), u8> = HashMap::new();
+    // Admitted faces by vertex (centroid indices), for the overlap rule.
+    let mut vertex_faces: HashMap<u32, Vec<usize>> = HashMap::new();
     let mut conflicts = Conflicts::default();
     let mut refused = vec![false; n_c];
     while let Some(Reverse((_, c))) = heap.pop() {
@@ -481,11 +513,24 @@ pub fn assemble(input: &AssemblyInput<'_>, config: &AssemblyConfig) -> Result<As
         let edges: Vec<(u32, u32)> = (0..n).map(|i| edge(found.cycle[i], found.cycle[(i + 1) % n])).collect();
         let duplicate = sets.contains(&key);
         let overused = !duplicate && edges.iter().any(|e| edge_faces.get(e).copied().unwrap_or(0) >= 2);
-        if duplicate || overused {
+        let overlapping = !duplicate && !overused && config.refuse_overlaps && {
+            let mut near: Vec<usize> = found.cycle.iter().filter_map(|v| vertex_faces.get(v)).flatten().copied().collect();
+            near.sort_unstable();
+            near.dedup();
+            near.iter().any(|&g| admitted[g].as_deref().is_some_and(|g| overlap(&found.cycle, g)))
+        };
+        if duplicate || overused || overlapping {
             if duplicate {
                 conflicts.duplicate_faces += 1;
-            } else {
+            } else if overused {
                 conflicts.overused_edges += 1;
+            } else {
+                // The face it overlaps already covers its place: the centroid makes no face.
+                // (Looking further down its list was tried: it finds faces that overlap the
+                // same ones through other vertices; docs/RESULTS.md.)
+                conflicts.overlapping_faces += 1;
+                refused[c] = true;
+                continue;
             }
             refused[c] = true;
             let r = &retrieved[c];
@@ -501,6 +546,11 @@ pub fn assemble(input: &AssemblyInput<'_>, config: &AssemblyConfig) -> Result<As
         sets.insert(key);
         for e in edges {
             *edge_faces.entry(e).or_insert(0) += 1;
+        }
+        if config.refuse_overlaps {
+            for &v in &found.cycle {
+                vertex_faces.entry(v).or_default().push(c);
+            }
         }
         outcomes[c].arity = n;
         outcomes[c].score = found.score;

@@ -39,11 +39,29 @@ fn reassemble(mesh: &PolyMesh, oracle: bool, config: &AssemblyConfig) -> Assembl
     assemble(&AssemblyInput { vertices: m.positions(), centroids: &c, retrieval }, config).unwrap()
 }
 
-/// The output invariants: no duplicate face, no edge with more than two faces, and every face
-/// verified (when the checks are on).
+/// Whether two faces overlap, pair by pair and written apart from the library's rule: more
+/// than two shared vertices, or two that are not a side of both.
+fn naive_overlap(f: &[u32], g: &[u32]) -> bool {
+    let shared: Vec<u32> = f.iter().copied().filter(|v| g.contains(v)).collect();
+    let side = |h: &[u32], a: u32, b: u32| {
+        let i = h.iter().position(|&v| v == a).unwrap();
+        h[(i + 1) % h.len()] == b || h[(i + h.len() - 1) % h.len()] == b
+    };
+    shared.len() > 2 || (shared.len() == 2 && !(side(f, shared[0], shared[1]) && side(g, shared[0], shared[1])))
+}
+
+/// The output invariants: no duplicate face, no edge with more than two faces, no two faces
+/// overlapping (when refused), and every face verified (when the checks are on).
 fn check_invariants(out: &Assembly, vertices: &[Point3<f64>], centroid_points: &[Point3<f64>], config: &AssemblyConfig) {
     let sets = face_sets(&out.mesh);
     assert_eq!(sets.len(), out.mesh.n_faces(), "duplicate face");
+    if config.refuse_overlaps {
+        for i in 0..out.mesh.n_faces() {
+            for j in 0..i {
+                assert!(!naive_overlap(out.mesh.face(i), out.mesh.face(j)), "faces {j} and {i} overlap");
+            }
+        }
+    }
     let mut edges: HashMap<(u32, u32), usize> = HashMap::new();
     for f in out.mesh.faces() {
         for i in 0..f.len() {
@@ -87,6 +105,9 @@ fn oracle_embedding_recovers_generator_meshes_face_for_face() {
         assert_eq!(out.recon_rate, Some(1.0), "{name}");
         assert_eq!(face_sets(&out.mesh), face_sets(&mesh), "{name}");
         assert_eq!(out.conflicts.total(), 0, "{name}");
+        // True faces never overlap, so refusing overlaps changes nothing here.
+        let refusing = reassemble(&mesh, true, &AssemblyConfig { refuse_overlaps: true, ..config.clone() });
+        assert_eq!((refusing.mesh.faces().collect::<Vec<_>>(), refusing.conflicts), (out.mesh.faces().collect::<Vec<_>>(), out.conflicts), "{name}");
         // Faces come out in centroid order with the right arity.
         for (f, face) in mesh.faces().enumerate() {
             assert_eq!(out.outcomes[f].arity, face.len(), "{name} face {f}");
@@ -211,6 +232,29 @@ fn duplicate_centroids_are_settled_by_the_consistency_pass() {
     assert_eq!(out.mesh.n_faces(), mesh.n_faces());
     assert_eq!(out.outcomes[c.len() - 1].face, Err(NoFace::Conflict));
     check_invariants(&out, mesh.positions(), &c, &AssemblyConfig::default());
+}
+
+#[test]
+fn a_face_overlapping_an_admitted_one_is_refused() {
+    // Two unit squares side by side, their two quad centroids, and the centroid of the
+    // triangle (0, 1, 3) that covers half of the first square.
+    let v = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [0.0, 1.0], [1.0, 1.0], [2.0, 1.0]].map(|[x, y]| Point3::new(x, y, 0.0));
+    let mut c = vec![Point3::new(0.5, 0.5, 0.0), Point3::new(1.5, 0.5, 0.0)];
+    c.push(vertex_centroid(&[v[0], v[1], v[3]]));
+    let input = AssemblyInput { vertices: &v, centroids: &c, retrieval: Retrieval::Euclidean };
+    // Admitted by default, as the paper's Algorithm 1 does: the triangle lies inside the
+    // first quad.
+    let both = assemble(&input, &AssemblyConfig::default()).unwrap();
+    assert_eq!((both.mesh.n_faces(), both.conflicts.total()), (3, 0));
+    assert!(naive_overlap(both.mesh.face(0), both.mesh.face(2)));
+    // Refused: the later of the two overlapping faces is left out, and its centroid makes none.
+    let refuse = AssemblyConfig { refuse_overlaps: true, ..Default::default() };
+    let out = assemble(&input, &refuse).unwrap();
+    assert_eq!((out.mesh.n_faces(), out.conflicts.overlapping_faces, out.conflicts.dropped), (2, 1, 1));
+    assert_eq!(out.outcomes.iter().filter(|o| o.face == Err(NoFace::Conflict)).count(), 1);
+    check_invariants(&out, &v, &c, &refuse);
+    // Sharing an edge is not overlapping; sharing it as one face's diagonal is.
+    assert!(!naive_overlap(&[0, 1, 4, 3], &[1, 2, 5, 4]) && naive_overlap(&[0, 1, 4, 3], &[0, 4, 5]));
 }
 
 #[test]

@@ -102,6 +102,12 @@ pub struct Options {
     /// `decoding.json`, else 10.
     #[arg(long)]
     fit_iterations: Option<u16>,
+    /// Whether Stage III refuses a face that overlaps one it already admitted (they share
+    /// three or more vertices, or two that are not an edge of both) and leaves its centroid
+    /// without a face (`ql_assembly::AssemblyConfig::refuse_overlaps`). Not in the paper,
+    /// whose Algorithm 1 admits it. Default: the model's `decoding.json`, else false.
+    #[arg(long)]
+    refuse_overlaps: Option<bool>,
     /// burn backend: flex (CPU), ndarray (CPU) or wgpu (GPU), as built.
     #[arg(long, default_value = "flex")]
     backend: String,
@@ -257,6 +263,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let config = AssemblyConfig {
         arities: a.arities.clone(),
         tolerance: CentroidTolerance::default().scaled(d.centroid_scale),
+        refuse_overlaps: d.refuse_overlaps,
         ..AssemblyConfig::default()
     };
     let seeds = candidate_seeds(a.seed, d.candidates);
@@ -357,6 +364,9 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "ngons": s.ngons,
         "quad_ratio": s.quad_ratio,
         "recon_rate": assembly.recon_rate,
+        "refuse_overlaps": d.refuse_overlaps,
+        "overlapping_faces_refused": assembly.conflicts.overlapping_faces,
+        "boundary_edges": s.boundary_edges,
         "cd": cd,
         "hd": hd,
         "candidates": seeds.len(),
@@ -403,11 +413,14 @@ pub struct Decoding {
     pub fit_radius: u16,
     /// Iterations of the fit (10 where a `decoding.json` does not say).
     pub fit_iterations: u16,
+    /// Stage III refuses faces that overlap admitted ones (false where a `decoding.json` does
+    /// not say).
+    pub refuse_overlaps: bool,
 }
 
 impl Default for Decoding {
     fn default() -> Self {
-        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0, surface_radius: 0, quad_margin: 0.0, fit_radius: 0, fit_iterations: 10 }
+        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0, surface_radius: 0, quad_margin: 0.0, fit_radius: 0, fit_iterations: 10, refuse_overlaps: false }
     }
 }
 
@@ -430,6 +443,7 @@ impl Decoding {
         self.quad_margin = a.quad_margin.unwrap_or(self.quad_margin);
         self.fit_radius = a.fit_radius.unwrap_or(self.fit_radius);
         self.fit_iterations = a.fit_iterations.unwrap_or(self.fit_iterations);
+        self.refuse_overlaps = a.refuse_overlaps.unwrap_or(self.refuse_overlaps);
         self
     }
 
@@ -633,6 +647,8 @@ mod tests {
         // A decoding file written before the setting existed fits ten times, as it was made with.
         let old: Decoding = serde_json::from_str(r#"{"temperature": 0.5, "candidates": 64, "fit_radius": 32}"#).unwrap();
         assert_eq!(old.fit_config().unwrap().iterations, 10);
+        // Nor does it refuse overlapping faces, which it was made without.
+        assert!(!old.refuse_overlaps);
     }
 
     #[test]

@@ -28,6 +28,11 @@ pub struct Args {
     /// Skip the centroid tolerance (the paper's "w/o centroid").
     #[arg(long)]
     no_centroid: bool,
+    /// Refuse a face that overlaps an admitted one (not in the paper;
+    /// `ql_assembly::AssemblyConfig::refuse_overlaps`), as `generate` does where the model's
+    /// `decoding.json` says so.
+    #[arg(long)]
+    refuse_overlaps: bool,
     /// Arities in the order tried, e.g. `4,3` (default) or `6,5` (Goldberg).
     #[arg(long, value_delimiter = ',', default_values_t = [4, 3])]
     arities: Vec<usize>,
@@ -85,6 +90,7 @@ pub fn run(a: &Args) -> Result<()> {
         arities: a.arities.clone(),
         geometry: !a.no_geometry,
         centroid: !a.no_centroid,
+        refuse_overlaps: a.refuse_overlaps,
         ..Default::default()
     };
     let original = read_mesh(&a.mesh)?;
@@ -136,6 +142,7 @@ pub fn run(a: &Args) -> Result<()> {
         "conflict_resolution": {
             "duplicate_faces": out.conflicts.duplicate_faces,
             "overused_edges": out.conflicts.overused_edges,
+            "overlapping_faces": out.conflicts.overlapping_faces,
             "resolved": out.conflicts.resolved,
             "dropped": out.conflicts.dropped,
         },

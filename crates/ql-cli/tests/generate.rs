@@ -251,6 +251,11 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     let (r, err) = with_file(r#"{"temperature": 0, "fit_radius": 4}"#, &[]);
     let r = r.unwrap_or_else(|| panic!("{err}"));
     assert!(r["fit_radius"].as_u64() == Some(4) && r["fit"]["mean_move"].is_f64(), "{r}");
+    let (r, err) = with_file(r#"{"temperature": 0, "refuse_overlaps": true}"#, &[]);
+    let r = r.unwrap_or_else(|| panic!("{err}"));
+    assert!(r["refuse_overlaps"] == true && r["overlapping_faces_refused"].is_u64() && r["boundary_edges"].is_u64(), "{r}");
+    let (r, err) = with_file(r#"{"temperature": 0, "refuse_overlaps": true}"#, &["--refuse-overlaps", "false"]);
+    assert_eq!(r.unwrap_or_else(|| panic!("{err}"))["refuse_overlaps"], false);
     let (r, err) = with_file(r#"{"quad_margin": -0.1}"#, &[]);
     assert!(r.is_none() && err.contains("--quad-margin must be a finite number ≥ 0, not -0.1") && err.contains("decoding.json"), "{err}");
     let (r, err) = with_file(r#"{"candidates": 0}"#, &[]);
