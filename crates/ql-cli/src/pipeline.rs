@@ -286,10 +286,11 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
             }
             None => (unit_mesh, None),
         };
-        let quad_ratio = mesh_stats(&unit_mesh).quad_ratio;
+        let stats = mesh_stats(&unit_mesh);
+        let (quad_ratio, open_edges) = (stats.quad_ratio, stats.boundary_edges);
         let score = if seeds.len() > 1 { cloud_distance(&unit_mesh, &positions, a.seed)? } else { None };
         let stage_3 = start.elapsed().as_secs_f64();
-        Ok(Candidate { prediction, assembly, unit_mesh, score, quad_ratio, stage_3, fit })
+        Ok(Candidate { prediction, assembly, unit_mesh, score, quad_ratio, open_edges, stage_3, fit })
     };
     let start = Instant::now();
     let (workers, decode_threads) = candidate_workers(a.threads, seeds.len());
@@ -312,6 +313,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let seconds_candidates = start.elapsed().as_secs_f64();
     let scores: Vec<Option<f64>> = candidates.iter().map(|c| c.score).collect();
     let quad_ratios: Vec<f64> = candidates.iter().map(|c| c.quad_ratio).collect();
+    let open_edges: Vec<usize> = candidates.iter().map(|c| c.open_edges).collect();
     let seconds = candidates.iter().fold([0.0; 3], |s, c| [s[0] + c.prediction.seconds[0], s[1] + c.prediction.seconds[1], s[2] + c.stage_3]);
     let (chosen, closest) = choose_candidate(&scores, &quad_ratios, d.quad_margin);
     let Candidate { prediction: p, assembly, unit_mesh, fit, .. } = candidates.into_iter().nth(chosen).expect("choose_candidate picks one of the candidates");
@@ -376,6 +378,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "chosen_seed": seeds[chosen],
         "candidate_cloud_cd": scores,
         "candidate_quad_ratio": quad_ratios,
+        "candidate_open_edges": open_edges,
         "seconds_stage_1": seconds[0],
         "seconds_stage_2": seconds[1],
         "seconds_stage_3": seconds[2],
@@ -541,6 +544,8 @@ struct Candidate {
     /// Chamfer distance to the encoder's cloud (`None` with one candidate or without faces).
     score: Option<f64>,
     quad_ratio: f64,
+    /// Edges of one face only (for the report, so that other choices can be replayed).
+    open_edges: usize,
     /// Stage III, the fit and the score, in seconds.
     stage_3: f64,
     /// What the fit did (`None` without one).

@@ -193,6 +193,9 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     let chosen = r["chosen"].as_u64().unwrap() as usize;
     assert!(scores.iter().position(|&d| d <= scores[chosen]) == Some(chosen) && scores[chosen].is_finite(), "{r}");
     assert_eq!(r["chosen_seed"].as_u64() == Some(5), chosen == 0, "{r}");
+    // Each candidate's open edges, for replaying other choices; the kept one's are the mesh's.
+    assert_eq!((r["candidate_open_edges"].as_array().map(Vec::len), &r["candidate_open_edges"]), (Some(3), &o["candidate_open_edges"]), "{r}");
+    assert_eq!(r["candidate_open_edges"][chosen], r["boundary_edges"], "{r}");
     assert!(String::from_utf8_lossy(&run.stdout).contains(&format!("kept candidate {} of 3", chosen + 1)));
     assert_eq!((r["closest"].as_u64(), r["quad_margin"].as_f64()), (Some(chosen as u64), Some(0.0)), "{r}");
     // With a wide quad margin the same three candidates are drawn, and the closest
