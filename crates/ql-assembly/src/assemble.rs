@@ -513,24 +513,25 @@ pub fn assemble(input: &AssemblyInput<'_>, config: &AssemblyConfig) -> Result<As
         let edges: Vec<(u32, u32)> = (0..n).map(|i| edge(found.cycle[i], found.cycle[(i + 1) % n])).collect();
         let duplicate = sets.contains(&key);
         let overused = !duplicate && edges.iter().any(|e| edge_faces.get(e).copied().unwrap_or(0) >= 2);
-        let overlapping = !duplicate && !overused && config.refuse_overlaps && {
-            let mut near: Vec<usize> = found.cycle.iter().filter_map(|v| vertex_faces.get(v)).flatten().copied().collect();
-            near.sort_unstable();
-            near.dedup();
-            near.iter().any(|&g| admitted[g].as_deref().is_some_and(|g| overlap(&found.cycle, g)))
-        };
-        if duplicate || overused || overlapping {
+        // Admitted faces sharing a vertex with this one (a face sharing several is tested
+        // once per shared vertex; the test is cheap and the lists are short).
+        let overlapping = !duplicate
+            && !overused
+            && config.refuse_overlaps
+            && found.cycle.iter().filter_map(|v| vertex_faces.get(v)).flatten().any(|&g| admitted[g].as_deref().is_some_and(|g| overlap(&found.cycle, g)));
+        if overlapping {
+            // The face it overlaps already covers its place: the centroid makes no face.
+            // (Looking further down its list was tried: it finds faces that overlap the same
+            // ones through other vertices; docs/RESULTS.md.)
+            conflicts.overlapping_faces += 1;
+            refused[c] = true;
+            continue;
+        }
+        if duplicate || overused {
             if duplicate {
                 conflicts.duplicate_faces += 1;
-            } else if overused {
-                conflicts.overused_edges += 1;
             } else {
-                // The face it overlaps already covers its place: the centroid makes no face.
-                // (Looking further down its list was tried: it finds faces that overlap the
-                // same ones through other vertices; docs/RESULTS.md.)
-                conflicts.overlapping_faces += 1;
-                refused[c] = true;
-                continue;
+                conflicts.overused_edges += 1;
             }
             refused[c] = true;
             let r = &retrieved[c];
