@@ -304,7 +304,7 @@ fn export(rest: &[String]) -> Result<()> {
             "--links" => links = Some(value()?),
             "--out" => out = Some(value()?),
             "--full" => half = false,
-            "--temperature" | "--centroid-scale" | "--quad-margin" => {
+            "--temperature" | "--centroid-scale" | "--quad-margin" | "--open-margin" => {
                 let v = value()?;
                 let x: f64 = v.to_string_lossy().parse().with_context(|| format!("{flag} {}", v.display()))?;
                 decoding.insert(flag[2..].replace('-', "_"), json!(x));
@@ -334,7 +334,7 @@ fn export(rest: &[String]) -> Result<()> {
             other => bail!("unknown option `{other}`"),
         }
     }
-    let usage = "usage: train export --anchors RUN_A|MODEL/anchors --links RUN_L|MODEL/links --out MODEL2 [--full] [--temperature T] [--candidates N] [--centroid-scale F] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--fit-iterations N] [--refuse-overlaps true|false]";
+    let usage = "usage: train export --anchors RUN_A|MODEL/anchors --links RUN_L|MODEL/links --out MODEL2 [--full] [--temperature T] [--candidates N] [--centroid-scale F] [--surface-radius R] [--quad-margin F] [--open-margin F] [--fit-radius R] [--fit-iterations N] [--refuse-overlaps true|false]";
     // The rules `quadlink generate` applies to these settings (`Decoding::check`), so that an
     // export never writes a `decoding.json` that generate refuses.
     let get = |k: &str| decoding.get(k).and_then(Value::as_f64);
@@ -345,6 +345,8 @@ fn export(rest: &[String]) -> Result<()> {
     ensure!(scale.is_finite() && scale > 0.0, "--centroid-scale must be a positive number, not {scale}");
     let margin = get("quad_margin").unwrap_or(0.0);
     ensure!(margin.is_finite() && margin >= 0.0, "--quad-margin must be a finite number ≥ 0, not {margin}");
+    let open = get("open_margin").unwrap_or(0.0);
+    ensure!(open.is_finite() && open >= 0.0, "--open-margin must be a finite number ≥ 0, not {open}");
     let (anchors, links, out) = (anchors.context(usage)?, links.context(usage)?, out.context(usage)?);
     let device = Backend::Flex.device()?;
     let stages = [(&anchors, ModelKind::Anchors, "anchors"), (&links, ModelKind::Links, "links")];

@@ -1,5 +1,5 @@
 //! `cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N]
-//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--fit-iterations N] [--refuse-overlaps true|false] [--section KEY] [--release | --quadlink BIN] [--no-docs]`: the paper's Table 1 columns for a
+//! [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--open-margin F] [--fit-radius R] [--fit-iterations N] [--refuse-overlaps true|false] [--section KEY] [--release | --quadlink BIN] [--no-docs]`: the paper's Table 1 columns for a
 //! model on a dataset's test split (or, with `--split train`, on what it was trained on).
 //!
 //! For every row of the split of `DIR/manifest.tsv`, `quadlink generate` makes a mesh from the test
@@ -41,7 +41,7 @@ use crate::bench::{machine, root, target_dir, update_doc_section};
 const QUAD_DOMINANT: f64 = 0.7;
 const CD_BAR: f64 = 0.05;
 
-const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--fit-radius R] [--fit-iterations N] [--refuse-overlaps true|false] [--section KEY] [--ablation] [--release | --quadlink BIN] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
+const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--open-margin F] [--fit-radius R] [--fit-iterations N] [--refuse-overlaps true|false] [--section KEY] [--ablation] [--release | --quadlink BIN] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
     let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, None, false, true);
@@ -50,6 +50,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let mut section = None;
     // Decoding settings given here override the model's `decoding.json`.
     let (mut centroid_scale, mut candidates, mut surface_radius, mut quad_margin, mut fit_radius, mut fit_iterations) = (None, None, None, None, None, None);
+    let mut open_margin = None;
     let mut skip = 0usize;
     let mut refuse_overlaps = None;
     let mut quadlink = None;
@@ -70,6 +71,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             "--candidates" => candidates = Some(value()?.to_string()),
             "--surface-radius" => surface_radius = Some(value()?.to_string()),
             "--quad-margin" => quad_margin = Some(value()?.to_string()),
+            "--open-margin" => open_margin = Some(value()?.to_string()),
             "--fit-radius" => fit_radius = Some(value()?.to_string()),
             "--fit-iterations" => fit_iterations = Some(value()?.to_string()),
             "--refuse-overlaps" => refuse_overlaps = Some(value()?.parse::<bool>().context("--refuse-overlaps is true or false")?.to_string()),
@@ -134,7 +136,7 @@ pub fn run(args: &[&str]) -> Result<()> {
         let mut cmd = Command::new(&bin);
         cmd.arg("generate").arg(&row.file).arg("-o").arg(&pred).arg("--model").arg(&model);
         cmd.args(["--seed", &seed.to_string()]).arg("--json").arg(&report);
-        for (flag, v) in [("--temperature", &temperature), ("--centroid-scale", &centroid_scale), ("--candidates", &candidates), ("--surface-radius", &surface_radius), ("--quad-margin", &quad_margin), ("--fit-radius", &fit_radius), ("--fit-iterations", &fit_iterations), ("--refuse-overlaps", &refuse_overlaps)] {
+        for (flag, v) in [("--temperature", &temperature), ("--centroid-scale", &centroid_scale), ("--candidates", &candidates), ("--surface-radius", &surface_radius), ("--quad-margin", &quad_margin), ("--open-margin", &open_margin), ("--fit-radius", &fit_radius), ("--fit-iterations", &fit_iterations), ("--refuse-overlaps", &refuse_overlaps)] {
             if let Some(v) = v {
                 cmd.args([flag, v]);
             }
@@ -295,11 +297,16 @@ pub fn run(args: &[&str]) -> Result<()> {
     // As `generate` resolved them (options, else the model's `decoding.json`), from its report.
     let r0 = &reports[0];
     let decoding = format!(
-        "temperature {}, {} candidate(s) kept by Chamfer distance to the encoder's cloud{}, centroid tolerance ×{}{}{}{}",
+        "temperature {}, {} candidate(s) kept by Chamfer distance to the encoder's cloud{}{}, centroid tolerance ×{}{}{}{}",
         r0["temperature"],
         r0["candidates"],
         match r0["quad_margin"].as_f64() {
             Some(m) if m > 0.0 => format!(" (the closest quad-dominant one when within {:.0}% of the closest)", m * 100.0),
+            _ => String::new(),
+        },
+        // Reports written before the open-edge margin have no such field.
+        match r0["open_margin"].as_f64() {
+            Some(m) if m > 0.0 => format!(", then the one with the fewest open edges within {:.0}% of that", m * 100.0),
             _ => String::new(),
         },
         r0["centroid_scale"],

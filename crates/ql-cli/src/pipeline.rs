@@ -85,6 +85,13 @@ pub struct Options {
     /// model's `decoding.json`, else 0.
     #[arg(long)]
     quad_margin: Option<f64>,
+    /// With several candidates, then weigh open edges (edges of one face only): among the
+    /// candidates on the same side of QR 0.7 as the one the quad margin keeps, whose distance
+    /// to the cloud is at most (1 + F) times its distance, keep the one with the fewest open
+    /// edges (then the closest). 0 does not weigh them. Not in the paper. Default: the model's
+    /// `decoding.json`, else 0.
+    #[arg(long)]
+    open_margin: Option<f64>,
     /// Keep each sampled vertex within this many quantisation levels (of 1024 across the
     /// model's [-1, 1]^3 frame), on every axis, of a point of the cloud the model was given;
     /// centroids stay free. 0 turns it off (the paper). Not in the paper: for a model whose
@@ -192,10 +199,25 @@ pub fn print_report(r: &serde_json::Value) {
             r["candidates"],
             r["chosen_seed"],
             d.map_or("- (no candidate has a face)".to_string(), |d| format!("{d:.4}")),
-            if r["chosen"] == r["closest"] {
-                String::new()
-            } else {
-                format!(", the closest quad-dominant one (candidate {} is closer, within the quad margin {})", r["closest"].as_u64().map_or(0, |c| c + 1), r["quad_margin"])
+            {
+                let n = |k: &str| r[k].as_u64().map_or(0, |c| c + 1);
+                // Reports written before the open-edge margin have no quad choice: the kept one.
+                let quad_choice = if r["quad_choice"].is_null() { &r["chosen"] } else { &r["quad_choice"] };
+                let quad = if quad_choice == &r["closest"] {
+                    String::new()
+                } else {
+                    format!("the closest quad-dominant one (candidate {} is closer, within the quad margin {})", n("closest"), r["quad_margin"])
+                };
+                match (quad.is_empty(), quad_choice == &r["chosen"]) {
+                    (true, true) => String::new(),
+                    (false, true) => format!(", {quad}"),
+                    (q, false) => format!(
+                        ", the one with the fewest open edges within the open margin {} of candidate {}{}",
+                        r["open_margin"],
+                        n("quad_choice"),
+                        if q { String::new() } else { format!(", {quad}") }
+                    ),
+                }
             }
         );
     }
@@ -315,7 +337,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let quad_ratios: Vec<f64> = candidates.iter().map(|c| c.quad_ratio).collect();
     let open_edges: Vec<usize> = candidates.iter().map(|c| c.open_edges).collect();
     let seconds = candidates.iter().fold([0.0; 3], |s, c| [s[0] + c.prediction.seconds[0], s[1] + c.prediction.seconds[1], s[2] + c.stage_3]);
-    let (chosen, closest) = choose_candidate(&scores, &quad_ratios, d.quad_margin);
+    let Choice { chosen, quad_choice, closest } = choose_candidate(&scores, &quad_ratios, &open_edges, d.quad_margin, d.open_margin);
     let Candidate { prediction: p, assembly, unit_mesh, fit, .. } = candidates.into_iter().nth(chosen).expect("choose_candidate picks one of the candidates");
 
     let (cd, hd) = if let Some(unit) = unit_input.as_ref().filter(|_| unit_mesh.n_faces() > 0) {
@@ -375,6 +397,8 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "chosen": chosen,
         "closest": closest,
         "quad_margin": d.quad_margin,
+        "quad_choice": quad_choice,
+        "open_margin": d.open_margin,
         "chosen_seed": seeds[chosen],
         "candidate_cloud_cd": scores,
         "candidate_quad_ratio": quad_ratios,
@@ -412,6 +436,10 @@ pub struct Decoding {
     /// How much farther from the cloud than the closest candidate a quad-dominant one may be
     /// and still be kept over it (relative); 0: the closest is kept.
     pub quad_margin: f64,
+    /// How much farther from the cloud than the quad margin's choice a candidate (on the same
+    /// side of QR 0.7) with fewer open edges may be and still be kept over it (relative); 0:
+    /// open edges are not weighed (where a `decoding.json` does not say).
+    pub open_margin: f64,
     /// How far (quantisation levels, each axis) the vertices may move to fit the cloud; 0: no fit.
     pub fit_radius: u16,
     /// Iterations of the fit (10 where a `decoding.json` does not say).
@@ -423,7 +451,7 @@ pub struct Decoding {
 
 impl Default for Decoding {
     fn default() -> Self {
-        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0, surface_radius: 0, quad_margin: 0.0, fit_radius: 0, fit_iterations: 10, refuse_overlaps: false }
+        Self { temperature: 0.5, candidates: 1, centroid_scale: 1.0, surface_radius: 0, quad_margin: 0.0, open_margin: 0.0, fit_radius: 0, fit_iterations: 10, refuse_overlaps: false }
     }
 }
 
@@ -444,6 +472,7 @@ impl Decoding {
         self.centroid_scale = a.centroid_scale.unwrap_or(self.centroid_scale);
         self.surface_radius = a.surface_radius.unwrap_or(self.surface_radius);
         self.quad_margin = a.quad_margin.unwrap_or(self.quad_margin);
+        self.open_margin = a.open_margin.unwrap_or(self.open_margin);
         self.fit_radius = a.fit_radius.unwrap_or(self.fit_radius);
         self.fit_iterations = a.fit_iterations.unwrap_or(self.fit_iterations);
         self.refuse_overlaps = a.refuse_overlaps.unwrap_or(self.refuse_overlaps);
@@ -474,6 +503,9 @@ impl Decoding {
         if !(self.quad_margin >= 0.0 && self.quad_margin.is_finite()) {
             return Err(format!("--quad-margin must be a finite number ≥ 0, not {}", self.quad_margin));
         }
+        if !(self.open_margin >= 0.0 && self.open_margin.is_finite()) {
+            return Err(format!("--open-margin must be a finite number ≥ 0, not {}", self.open_margin));
+        }
         if u32::from(self.surface_radius) >= ql_mesh::LEVELS {
             return Err(format!("--surface-radius must be below {} levels, not {}", ql_mesh::LEVELS, self.surface_radius));
         }
@@ -497,12 +529,26 @@ fn candidate_seeds(seed: u64, n: usize) -> Vec<u64> {
 /// The quad ratio from which a mesh counts as quad-dominant (the paper's and ql-eval's).
 const QUAD_DOMINANT: f64 = 0.7;
 
-/// Which candidate to keep, and which is the closest to the cloud, from each candidate's
-/// distance (`None`: no face) and quad ratio. The closest is the first of the smallest
-/// distance (a candidate without faces only when none has any); with `margin` > 0, the
-/// closest quad-dominant candidate whose distance is at most `(1 + margin)` times that is
-/// kept instead, when there is one.
-fn choose_candidate(scores: &[Option<f64>], quad_ratios: &[f64], margin: f64) -> (usize, usize) {
+/// Which candidate [`choose_candidate`] keeps, and the ones its rules started from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Choice {
+    /// The candidate kept.
+    chosen: usize,
+    /// The quad margin's choice, before the open-edge margin.
+    quad_choice: usize,
+    /// The closest to the cloud.
+    closest: usize,
+}
+
+/// Which candidate to keep, from each candidate's distance (`None`: no face), quad ratio and
+/// open edges (edges of one face only). The closest is the first of the smallest distance (a
+/// candidate without faces only when none has any). With `quad_margin` > 0, the closest
+/// quad-dominant candidate whose distance is at most `(1 + quad_margin)` times that is
+/// preferred, when there is one. With `open_margin` > 0, the candidate with the fewest open
+/// edges (then the closest) is kept among those on the same side of the
+/// quad-dominance line as that choice whose distance is at most `(1 + open_margin)` times its
+/// distance.
+fn choose_candidate(scores: &[Option<f64>], quad_ratios: &[f64], open_edges: &[usize], quad_margin: f64, open_margin: f64) -> Choice {
     let closest_among = |admit: &dyn Fn(usize) -> bool| {
         let mut best: Option<(f64, usize)> = None;
         for (i, s) in scores.iter().enumerate() {
@@ -516,14 +562,29 @@ fn choose_candidate(scores: &[Option<f64>], quad_ratios: &[f64], margin: f64) ->
         best
     };
     let Some((nearest, closest)) = closest_among(&|_| true) else {
-        return (0, 0);
+        return Choice { chosen: 0, quad_choice: 0, closest: 0 };
     };
-    if margin == 0.0 {
-        return (closest, closest);
+    let dominant = |i: usize| quad_ratios[i] >= QUAD_DOMINANT;
+    let quad_choice = if quad_margin == 0.0 {
+        closest
+    } else {
+        let limit = nearest * (1.0 + quad_margin);
+        closest_among(&|i| dominant(i) && scores[i].is_some_and(|s| s <= limit)).map_or(closest, |(_, i)| i)
+    };
+    let mut chosen = quad_choice;
+    if open_margin > 0.0 {
+        let limit = scores[quad_choice].expect("the quad choice has a distance") * (1.0 + open_margin);
+        for (i, s) in scores.iter().enumerate() {
+            if let Some(s) = *s
+                && s <= limit
+                && dominant(i) == dominant(quad_choice)
+                && (open_edges[i], s) < (open_edges[chosen], scores[chosen].expect("the kept candidate has a distance"))
+            {
+                chosen = i;
+            }
+        }
     }
-    let limit = nearest * (1.0 + margin);
-    let quad = closest_among(&|i| quad_ratios[i] >= QUAD_DOMINANT && scores[i].is_some_and(|s| s <= limit));
-    (quad.map_or(closest, |(_, i)| i), closest)
+    Choice { chosen, quad_choice, closest }
 }
 
 /// Chamfer distance between a candidate mesh (20,000 seeded surface samples) and the points
@@ -656,17 +717,24 @@ mod tests {
         assert!(!old.refuse_overlaps);
     }
 
+    /// The kept and the closest candidate without the open-edge margin.
+    fn pick(scores: &[Option<f64>], quad_ratios: &[f64], margin: f64) -> (usize, usize) {
+        let c = choose_candidate(scores, quad_ratios, &vec![0; scores.len()], margin, 0.0);
+        assert_eq!(c.chosen, c.quad_choice, "no open-edge margin: the quad margin's choice is kept");
+        (c.chosen, c.closest)
+    }
+
     #[test]
     fn the_closest_candidate_is_kept_without_a_margin() {
         let scores = [Some(0.05), Some(0.04), None, Some(0.04)];
         let qr = [1.0, 0.5, 1.0, 1.0];
         // The first of the smallest distance, quad-dominant or not.
-        assert_eq!(choose_candidate(&scores, &qr, 0.0), (1, 1));
+        assert_eq!(pick(&scores, &qr, 0.0), (1, 1));
         // A candidate without faces is kept only when every candidate is without.
-        assert_eq!(choose_candidate(&[None, Some(0.2)], &[1.0, 0.0], 0.0), (1, 1));
-        assert_eq!(choose_candidate(&[None, None], &[0.0, 0.0], 0.5), (0, 0));
+        assert_eq!(pick(&[None, Some(0.2)], &[1.0, 0.0], 0.0), (1, 1));
+        assert_eq!(pick(&[None, None], &[0.0, 0.0], 0.5), (0, 0));
         // One candidate: its distance is not computed.
-        assert_eq!(choose_candidate(&[None], &[0.2], 0.1), (0, 0));
+        assert_eq!(pick(&[None], &[0.2], 0.1), (0, 0));
     }
 
     #[test]
@@ -674,16 +742,44 @@ mod tests {
         let scores = [Some(0.050), Some(0.040), Some(0.043), Some(0.041)];
         let qr = [1.0, 0.5, 0.9, 0.69];
         // 0.043 ≤ 0.040 × 1.1; candidate 3 is closer but not quad-dominant.
-        assert_eq!(choose_candidate(&scores, &qr, 0.1), (2, 1));
+        assert_eq!(pick(&scores, &qr, 0.1), (2, 1));
         // Out of reach at 5%: the closest stays.
-        assert_eq!(choose_candidate(&scores, &qr, 0.05), (1, 1));
+        assert_eq!(pick(&scores, &qr, 0.05), (1, 1));
         // At 30% both quad-dominant ones are in reach: the closer of them.
-        assert_eq!(choose_candidate(&scores, &qr, 0.3), (2, 1));
+        assert_eq!(pick(&scores, &qr, 0.3), (2, 1));
         // No quad-dominant candidate at all: the closest.
-        assert_eq!(choose_candidate(&scores, &[0.1; 4], 10.0), (1, 1));
+        assert_eq!(pick(&scores, &[0.1; 4], 10.0), (1, 1));
         // The closest is quad-dominant: it stays, whatever the margin.
-        assert_eq!(choose_candidate(&scores, &[0.0, 0.7, 1.0, 1.0], 10.0), (1, 1));
+        assert_eq!(pick(&scores, &[0.0, 0.7, 1.0, 1.0], 10.0), (1, 1));
         // A faceless candidate is never preferred.
-        assert_eq!(choose_candidate(&[Some(0.04), None], &[0.2, 1.0], 10.0), (0, 0));
+        assert_eq!(pick(&[Some(0.04), None], &[0.2, 1.0], 10.0), (0, 0));
+    }
+
+    #[test]
+    fn fewer_open_edges_win_within_the_open_margin_on_the_same_side_of_the_quad_line() {
+        let scores = [Some(0.050), Some(0.040), Some(0.043), Some(0.041), Some(0.046), None];
+        let qr = [1.0, 0.5, 0.9, 0.69, 0.8, 1.0];
+        let open = [0, 30, 20, 5, 10, 0];
+        let choose = |quad: f64, open_margin: f64| {
+            let c = choose_candidate(&scores, &qr, &open, quad, open_margin);
+            (c.chosen, c.quad_choice, c.closest)
+        };
+        // No open margin: the quad margin's choice (2, at 0.043 within 10% of 0.040).
+        assert_eq!(choose(0.1, 0.0), (2, 2, 1));
+        // Within 10% of 0.043 (≤ 0.0473): candidate 4 has fewer open edges and is quad-dominant;
+        // 3 has fewer still but is not; 0 is closed but too far; the faceless 5 never counts.
+        assert_eq!(choose(0.1, 0.1), (4, 2, 1));
+        // 5%: 0.046 is out of reach (0.04515), so candidate 2 stays.
+        assert_eq!(choose(0.1, 0.05), (2, 2, 1));
+        // Wide enough for candidate 0: closed, quad-dominant.
+        assert_eq!(choose(0.1, 0.2), (0, 2, 1));
+        // Without the quad margin the closest (1, not quad-dominant) is the start: only 3 is on
+        // its side within 10% and has fewer open edges.
+        assert_eq!(choose(0.0, 0.1), (3, 1, 1));
+        // Ties in open edges go to the closer.
+        let c = choose_candidate(&[Some(0.04), Some(0.041), Some(0.0405)], &[1.0; 3], &[7, 3, 3], 0.0, 0.1);
+        assert_eq!((c.chosen, c.quad_choice, c.closest), (2, 0, 0));
+        assert!(Decoding { open_margin: -1.0, ..Decoding::default() }.check().unwrap_err().contains("--open-margin"));
+        assert!(Decoding { open_margin: f64::NAN, ..Decoding::default() }.check().unwrap_err().contains("--open-margin"));
     }
 }

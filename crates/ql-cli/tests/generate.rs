@@ -214,6 +214,21 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     let expected = quad_dominant.iter().copied().min_by(|&a, &b| scores[a].total_cmp(&scores[b])).unwrap_or(chosen);
     assert_eq!(q["chosen"].as_u64(), Some(expected as u64), "{q}");
     assert_eq!(q["quad_ratio"].as_f64(), Some(ratios[expected]), "{q}");
+    // With a wide open margin, the candidate with the fewest open edges on the same side of QR
+    // 0.7 as the closest (no quad margin) is kept.
+    let open_report = dir.path().join("open.json");
+    let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+        .args(["generate", input_path.to_str().unwrap(), "-o", dir.path().join("open.obj").to_str().unwrap(), "--model", model.to_str().unwrap()])
+        .args(["--temperature", "1", "--seed", "5", "--candidates", "3", "--open-margin", "100", "--json", open_report.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let e: Value = serde_json::from_str(&std::fs::read_to_string(&open_report).unwrap()).unwrap();
+    assert_eq!((&e["candidate_open_edges"], e["quad_choice"].as_u64(), e["open_margin"].as_f64()), (&r["candidate_open_edges"], Some(chosen as u64), Some(100.0)), "{e}");
+    let open: Vec<u64> = e["candidate_open_edges"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    let side: Vec<usize> = (0..3).filter(|&i| scores[i].is_finite() && (ratios[i] >= 0.7) == (ratios[chosen] >= 0.7)).collect();
+    let fewest = side.iter().copied().min_by(|&a, &b| open[a].cmp(&open[b]).then(scores[a].total_cmp(&scores[b]))).unwrap();
+    assert_eq!((e["chosen"].as_u64(), e["boundary_edges"].as_u64()), (Some(fewest as u64), Some(open[fewest])), "{e}");
     let greedy = Command::new(env!("CARGO_BIN_EXE_quadlink"))
         .args(["generate", input_path.to_str().unwrap(), "-o", dir.path().join("z.obj").to_str().unwrap(), "--model", model.to_str().unwrap()])
         .args(["--temperature", "0", "--candidates", "2"])
@@ -259,6 +274,10 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     assert!(r["refuse_overlaps"] == true && r["overlapping_faces_refused"].is_u64() && r["boundary_edges"].is_u64(), "{r}");
     let (r, err) = with_file(r#"{"temperature": 0, "refuse_overlaps": true}"#, &["--refuse-overlaps", "false"]);
     assert_eq!(r.unwrap_or_else(|| panic!("{err}"))["refuse_overlaps"], false);
+    let (r, err) = with_file(r#"{"temperature": 0, "open_margin": 0.2}"#, &[]);
+    assert_eq!(r.unwrap_or_else(|| panic!("{err}"))["open_margin"].as_f64(), Some(0.2));
+    let (r, err) = with_file(r#"{"open_margin": -1}"#, &[]);
+    assert!(r.is_none() && err.contains("--open-margin must be a finite number ≥ 0, not -1") && err.contains("decoding.json"), "{err}");
     let (r, err) = with_file(r#"{"quad_margin": -0.1}"#, &[]);
     assert!(r.is_none() && err.contains("--quad-margin must be a finite number ≥ 0, not -0.1") && err.contains("decoding.json"), "{err}");
     let (r, err) = with_file(r#"{"candidates": 0}"#, &[]);
