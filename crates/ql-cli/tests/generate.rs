@@ -200,14 +200,18 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     assert_eq!((r["closest"].as_u64(), r["quad_margin"].as_f64()), (Some(chosen as u64), Some(0.0)), "{r}");
     // With a wide quad margin the same three candidates are drawn, and the closest
     // quad-dominant one is kept, if there is one.
-    let quad_report = dir.path().join("quad.json");
-    let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
-        .args(["generate", input_path.to_str().unwrap(), "-o", dir.path().join("quad.obj").to_str().unwrap(), "--model", model.to_str().unwrap()])
-        .args(["--temperature", "1", "--seed", "5", "--candidates", "3", "--quad-margin", "100", "--json", quad_report.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let q: Value = serde_json::from_str(&std::fs::read_to_string(&quad_report).unwrap()).unwrap();
+    // The same three candidates, with one margin set wide; its report.
+    let with_margin = |name: &str, flag: &str| -> Value {
+        let report = dir.path().join(format!("{name}.json"));
+        let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
+            .args(["generate", input_path.to_str().unwrap(), "-o", dir.path().join(format!("{name}.obj")).to_str().unwrap(), "--model", model.to_str().unwrap()])
+            .args(["--temperature", "1", "--seed", "5", "--candidates", "3", flag, "100", "--json", report.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap()
+    };
+    let q = with_margin("quad", "--quad-margin");
     assert_eq!((&q["candidate_cloud_cd"], q["closest"].as_u64()), (&r["candidate_cloud_cd"], Some(chosen as u64)), "{q}");
     let ratios: Vec<f64> = q["candidate_quad_ratio"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
     let quad_dominant: Vec<usize> = (0..3).filter(|&i| ratios[i] >= 0.7 && scores[i].is_finite()).collect();
@@ -216,14 +220,7 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     assert_eq!(q["quad_ratio"].as_f64(), Some(ratios[expected]), "{q}");
     // With a wide open margin, the candidate with the fewest open edges on the same side of QR
     // 0.7 as the closest (no quad margin) is kept.
-    let open_report = dir.path().join("open.json");
-    let run = Command::new(env!("CARGO_BIN_EXE_quadlink"))
-        .args(["generate", input_path.to_str().unwrap(), "-o", dir.path().join("open.obj").to_str().unwrap(), "--model", model.to_str().unwrap()])
-        .args(["--temperature", "1", "--seed", "5", "--candidates", "3", "--open-margin", "100", "--json", open_report.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let e: Value = serde_json::from_str(&std::fs::read_to_string(&open_report).unwrap()).unwrap();
+    let e = with_margin("open", "--open-margin");
     assert_eq!((&e["candidate_open_edges"], e["quad_choice"].as_u64(), e["open_margin"].as_f64()), (&r["candidate_open_edges"], Some(chosen as u64), Some(100.0)), "{e}");
     let open: Vec<u64> = e["candidate_open_edges"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
     let side: Vec<usize> = (0..3).filter(|&i| scores[i].is_finite() && (ratios[i] >= 0.7) == (ratios[chosen] >= 0.7)).collect();
