@@ -98,13 +98,16 @@ struct Args {
     kind_init_std: Option<f64>,
 }
 
+/// Every form of this command and its options (`cargo xtask train --help` prints the same text).
+const USAGE: &str = include_str!("train-usage.txt");
+
 fn parse() -> Result<Args> {
     let raw: Vec<String> = std::env::args().skip(1).collect();
-    let (kind, rest) = raw.split_first().context("usage: train anchors|links --data DIR --out RUN [options]")?;
+    let (kind, rest) = raw.split_first().context(USAGE)?;
     let kind = match kind.as_str() {
         "anchors" => ModelKind::Anchors,
         "links" => ModelKind::Links,
-        other => bail!("unknown stage `{other}`: anchors or links"),
+        other => bail!("unknown stage `{other}`: anchors or links\n{USAGE}"),
     };
     let mut a = Args {
         kind,
@@ -165,7 +168,7 @@ fn parse() -> Result<Args> {
             "--init-from" => a.init_from = Some(PathBuf::from(value()?)),
             "--views" => a.views = value()?.parse().context("--views")?,
             "--kind-init-std" => a.kind_init_std = Some(value()?.parse().context("--kind-init-std")?),
-            other => bail!("unknown option `{other}`"),
+            other => bail!("unknown option `{other}`\n{USAGE}"),
         }
     }
     ensure!(!a.data.is_empty() && !a.out.as_os_str().is_empty(), "--data DIR and --out RUN are required");
@@ -331,10 +334,9 @@ fn export(rest: &[String]) -> Result<()> {
                 ensure!(n >= 1, "--fit-iterations must be at least 1 (--fit-radius 0 turns the fit off)");
                 decoding.insert("fit_iterations".into(), json!(n));
             }
-            other => bail!("unknown option `{other}`"),
+            other => bail!("unknown option `{other}`\n{USAGE}"),
         }
     }
-    let usage = "usage: train export --anchors RUN_A|MODEL/anchors --links RUN_L|MODEL/links --out MODEL2 [--full] [--temperature T] [--candidates N] [--centroid-scale F] [--surface-radius R] [--quad-margin F] [--open-margin F] [--fit-radius R] [--fit-iterations N] [--refuse-overlaps true|false]";
     // The rules `quadlink generate` applies to these settings (`Decoding::check`), so that an
     // export never writes a `decoding.json` that generate refuses.
     let get = |k: &str| decoding.get(k).and_then(Value::as_f64);
@@ -347,7 +349,7 @@ fn export(rest: &[String]) -> Result<()> {
     ensure!(margin.is_finite() && margin >= 0.0, "--quad-margin must be a finite number ≥ 0, not {margin}");
     let open = get("open_margin").unwrap_or(0.0);
     ensure!(open.is_finite() && open >= 0.0, "--open-margin must be a finite number ≥ 0, not {open}");
-    let (anchors, links, out) = (anchors.context(usage)?, links.context(usage)?, out.context(usage)?);
+    let (anchors, links, out) = (anchors.context(USAGE)?, links.context(USAGE)?, out.context(USAGE)?);
     let device = Backend::Flex.device()?;
     let stages = [(&anchors, ModelKind::Anchors, "anchors"), (&links, ModelKind::Links, "links")];
     // Each stage from a run's last checkpoint, or an exported stage again (another model's
@@ -393,6 +395,10 @@ fn export(rest: &[String]) -> Result<()> {
 
 fn main() -> Result<()> {
     let raw: Vec<String> = std::env::args().skip(1).collect();
+    if raw.iter().any(|a| a == "--help" || a == "-h") {
+        println!("{USAGE}");
+        return Ok(());
+    }
     if raw.first().is_some_and(|a| a == "export") {
         return export(&raw[1..]);
     }
@@ -630,7 +636,6 @@ fn main() -> Result<()> {
 /// the split (cyclically): the rise of the loss over the matched score is what the point
 /// cloud tells the model.
 fn score(rest: &[String]) -> Result<()> {
-    let usage = "usage: train score --run RUN --data DIR [--split train|test] [--greedy | --mismatched] [--limit N] (RUN: a Stage I run folder, or a model folder's anchors/)";
     let (mut run, mut data, mut split, mut greedy, mut limit) = (None, None, "test".to_string(), false, usize::MAX);
     let mut mismatched = false;
     let mut it = rest.iter();
@@ -643,10 +648,10 @@ fn score(rest: &[String]) -> Result<()> {
             "--greedy" => greedy = true,
             "--mismatched" => mismatched = true,
             "--limit" => limit = value()?.parse().context("--limit")?,
-            other => bail!("unknown option `{other}`; {usage}"),
+            other => bail!("unknown option `{other}`\n{USAGE}"),
         }
     }
-    let (run, data) = (run.context(usage)?, data.context(usage)?);
+    let (run, data) = (run.context(USAGE)?, data.context(USAGE)?);
     ensure!(!(greedy && mismatched), "--greedy decodes a mesh's own cloud; it does not go with --mismatched");
     let run_json: Value = serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).with_context(|| format!("reading {}", run.join("run.json").display()))?)?;
     let seed = run_json["seed"].as_u64().context("run.json has no seed")?;

@@ -41,8 +41,10 @@ fn sets() -> Vec<(&'static str, &'static str, Vec<Vec<String>>)> {
 }
 
 
+pub(crate) const USAGE: &str = "usage: cargo xtask bench assembly";
+
 pub fn run(args: &[&str]) -> Result<()> {
-    anyhow::ensure!(args.is_empty(), "usage: cargo xtask bench assembly");
+    anyhow::ensure!(args.is_empty(), USAGE);
     let bin = build_quadlink()?;
     let dir = target_dir().join("xtask-bench/assembly");
     std::fs::create_dir_all(&dir)?;

@@ -31,12 +31,14 @@ pub(crate) fn quadlink(bin: &Path, args: &[&str]) -> Result<String> {
     Ok(String::from_utf8(out.stdout)?)
 }
 
+pub(crate) const INFO_USAGE: &str = "usage: cargo xtask bench info [--runs N]";
+
 /// `cargo xtask bench info [--runs N]`.
 pub fn info(args: &[&str]) -> Result<()> {
     let runs = match args {
         [] => 5,
         ["--runs", n] => n.parse().context("--runs takes a number")?,
-        _ => bail!("usage: cargo xtask bench info [--runs N]"),
+        _ => bail!(INFO_USAGE),
     };
     let bin = build_quadlink()?;
     let dir = target_dir().join("xtask-bench");

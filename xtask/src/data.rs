@@ -35,7 +35,7 @@ use serde_json::Value;
 
 use crate::bench::{build_quadlink, root};
 
-const USAGE: &str = "usage: cargo xtask data artist [--packages P,Q] [--source PKG:PATH]... [--limit N] [--debs DIR] [--reserved FILE]
+pub(crate) const USAGE: &str = "usage: cargo xtask data artist [--packages P,Q] [--source PKG:PATH]... [--limit N] [--debs DIR] [--reserved FILE]
                         | data goldberg [--classes 100] [--test-classes 5] [--rotations 4] [--max-t 324]
                         | data primitives [--count 500]
        common: [--out DIR] [--force] [--jobs N] [--seed S] [--test-percent 5] [--min-faces 4] [--max-faces 5000]

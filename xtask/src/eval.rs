@@ -14,11 +14,13 @@ const PY_IOU_RES: usize = 32;
 
 
 
+pub(crate) const USAGE: &str = "usage: cargo xtask bench eval [--no-python]";
+
 pub fn run(args: &[&str]) -> Result<()> {
     let with_python = match args {
         [] => true,
         ["--no-python"] => false,
-        _ => anyhow::bail!("usage: cargo xtask bench eval [--no-python]"),
+        _ => anyhow::bail!(USAGE),
     };
     let bin = build_quadlink()?;
     let dir = target_dir().join("xtask-bench/eval");

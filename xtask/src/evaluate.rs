@@ -41,7 +41,7 @@ use crate::bench::{machine, root, target_dir, update_doc_section};
 const QUAD_DOMINANT: f64 = 0.7;
 const CD_BAR: f64 = 0.05;
 
-const USAGE: &str = "usage: cargo xtask eval --model MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--open-margin F] [--fit-radius R] [--fit-iterations N] [--refuse-overlaps true|false] [--section KEY] [--ablation] [--release | --quadlink BIN] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
+pub(crate) const USAGE: &str = "usage: cargo xtask eval --model MODEL|--run MODEL --data DIR [--split test|train] [--out OUT] [--skip N] [--limit N] [--seed S] [--temperature T] [--centroid-scale F] [--candidates N] [--surface-radius R] [--quad-margin F] [--open-margin F] [--fit-radius R] [--fit-iterations N] [--refuse-overlaps true|false] [--section KEY] [--ablation] [--release | --quadlink BIN] [--no-docs]\n       cargo xtask eval --tokenisation --data DIR [--target 0.1] [--max-epochs 200] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
     let (mut model, mut data, mut out, mut limit, mut seed, mut temperature, mut release, mut docs) = (None, None, None, None, 0u64, None, false, true);

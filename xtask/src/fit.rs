@@ -26,16 +26,17 @@ struct Case {
     faces: usize,
 }
 
+pub(crate) const USAGE: &str = "usage: cargo xtask bench fit [--runs N] [--quadlink BIN] [--no-docs]";
+
 pub fn run(args: &[&str]) -> Result<()> {
-    let usage = "usage: cargo xtask bench fit [--runs N] [--quadlink BIN] [--no-docs]";
     let (mut runs, mut bin, mut docs) = (3usize, None, true);
     let mut rest = args.iter();
     while let Some(&a) = rest.next() {
         match a {
-            "--runs" => runs = rest.next().context(usage)?.parse().context("--runs takes a number")?,
-            "--quadlink" => bin = Some(PathBuf::from(rest.next().context(usage)?)),
+            "--runs" => runs = rest.next().context(USAGE)?.parse().context("--runs takes a number")?,
+            "--quadlink" => bin = Some(PathBuf::from(rest.next().context(USAGE)?)),
             "--no-docs" => docs = false,
-            _ => bail!("{usage}"),
+            _ => bail!(USAGE),
         }
     }
     ensure!(runs > 0, "--runs must be at least 1");

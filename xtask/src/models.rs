@@ -13,6 +13,8 @@ use anyhow::{Context, Result, ensure};
 
 use crate::bench::{json_number, machine, python_env, root, target_dir, update_section};
 
+pub(crate) const USAGE: &str = "usage: cargo xtask bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]";
+
 pub fn run(args: &[&str]) -> Result<()> {
     let mut backends = vec!["flex", "ndarray", "wgpu"];
     // As given, so that the table names the command that made it.
@@ -28,7 +30,7 @@ pub fn run(args: &[&str]) -> Result<()> {
             }
             "--no-python" => python = false,
             "--dev" => dev = true,
-            _ => anyhow::bail!("usage: cargo xtask bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]"),
+            _ => anyhow::bail!(USAGE),
         }
     }
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());

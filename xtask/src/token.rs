@@ -57,8 +57,10 @@ impl Row {
     }
 }
 
+pub(crate) const USAGE: &str = "usage: cargo xtask bench token";
+
 pub fn run(args: &[&str]) -> Result<()> {
-    anyhow::ensure!(args.is_empty(), "usage: cargo xtask bench token");
+    anyhow::ensure!(args.is_empty(), USAGE);
     let bin = build_quadlink()?;
     let dir = target_dir().join("xtask-bench/token");
     std::fs::create_dir_all(&dir)?;

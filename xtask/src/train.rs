@@ -20,6 +20,14 @@ use anyhow::{Context, Result, bail, ensure};
 use crate::bench::{root, target_dir};
 use crate::plot::log_plot;
 
+/// The forms `cargo xtask train` takes: the `train` example's own (one text for both, so they
+/// cannot drift), with `cargo xtask` before each, `--release` and the plot.
+pub(crate) fn usage() -> String {
+    let example = include_str!("../../benches/examples/train-usage.txt");
+    let forms = example.replace("usage: train ", "usage: cargo xtask train ").replace("       train ", "       cargo xtask train ");
+    format!("{}       cargo xtask train plot RUN\n  --release: build and run the example in the release profile (else the dev build `cargo test --workspace` makes)", forms)
+}
+
 pub fn run(args: &[&str]) -> Result<()> {
     if let ["plot", run] = args {
         // The loss plot alone, e.g. for a run that was stopped before its end.
@@ -36,7 +44,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let out = match out {
         Some(out) => out,
         None if no_run_folder => PathBuf::new(),
-        None => bail!("usage: cargo xtask train anchors|links --data DIR [--repeat K] [--hold-out N] [--data DIR2 …] --out RUN [--preset nano|tiny|paper] [--backend flex|ndarray|wgpu] [--epochs E | --steps N] [--batch B] [--seed S] [--topology] [--bucket W] [--views K] [--init-from RUN0|MODEL/anchors] [--kind-init-std X] [--release]"),
+        None => bail!("{}", usage()),
     };
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let build: &[&str] = if release { &["build", "--release", "-p", "ql-benches", "--example", "train"] } else { &["test", "--workspace", "--no-run"] };

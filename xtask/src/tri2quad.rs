@@ -79,8 +79,10 @@ fn operator_seconds(json: &str) -> f64 {
     ["candidates", "weights", "matching", "output"].iter().map(|k| field(phases, k).parse::<f64>().unwrap_or(f64::NAN)).sum()
 }
 
+pub(crate) const USAGE: &str = "usage: cargo xtask bench tri2quad [--sizes 20k,200k,2m] [--only sphere|grid] [--runs N] [--python]";
+pub(crate) const MATCHING_USAGE: &str = "usage: cargo xtask bench matching";
+
 pub fn run(args: &[&str]) -> Result<()> {
-    const USAGE: &str = "usage: cargo xtask bench tri2quad [--sizes 20k,200k,2m] [--only sphere|grid] [--runs N] [--python]";
     let with_python = args.contains(&"--python");
     let mut only: Option<&str> = None;
     let mut runs = 3usize;
@@ -255,7 +257,7 @@ pub fn run(args: &[&str]) -> Result<()> {
 /// `cargo xtask bench matching`: the exact matching on every shared test graph, against its
 /// known optimum.
 pub fn matching(args: &[&str]) -> Result<()> {
-    anyhow::ensure!(args.is_empty(), "usage: cargo xtask bench matching");
+    anyhow::ensure!(args.is_empty(), MATCHING_USAGE);
     let bin = build_quadlink()?;
     let dir = crate::bench::root().join("../shared/data/matching-graphs");
     let mut names: Vec<_> = std::fs::read_dir(&dir)
