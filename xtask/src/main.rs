@@ -41,7 +41,7 @@ mod tri2quad;
 
 use anyhow::{Result, bail};
 
-/// The usage of everything xtask does, one form a line.
+/// Every command xtask runs, with its main options (`usage` gives one command's in full).
 const USAGE: &str = "usage: cargo xtask data artist|goldberg|primitives [options] | train anchors|links|export|score|plot [options] | eval --model MODEL --data DIR [options] | bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly | bench fit [--runs N] [--quadlink BIN] [--no-docs] | bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]
   (`cargo xtask COMMAND --help` prints a command's options)";
 
