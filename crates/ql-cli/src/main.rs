@@ -1,6 +1,8 @@
 //! `quadlink`: the QuadLink command-line tool. Argument parsing and output only; every
 //! algorithm lives in the library crates.
 
+#[cfg(feature = "models")]
+mod bundled;
 mod clean;
 mod eval;
 mod fit;

@@ -11,10 +11,12 @@ use ql_mesh::clean::{CleanConfig, clean};
 use ql_mesh::io::{PlyEncoding, write_atomic, write_ply_labeled_points};
 use ql_mesh::nalgebra::{Point3, Vector3};
 use ql_mesh::{Normalization, PolyMesh, SampleConfig, estimate_normals, farthest_point_sampling, mesh_stats, read_mesh, sample_surface};
+use ql_models::checkpoint::CheckpointFiles;
 use ql_models::{Backend, QuadLinkModel, SamplerConfig};
 use rayon::prelude::*;
 use serde_json::json;
 
+use crate::bundled::BundledModel;
 use crate::output::{refuse_overwrite, spinner, write_json, write_mesh};
 
 /// `T_max` of the paper's topology conditioning.
@@ -44,7 +46,7 @@ pub struct Args {
 #[derive(Debug, clap::Args)]
 pub struct Options {
     /// Model folder (`anchors/`, `links/` checkpoints); default: `$QUADLINK_MODEL`, else the
-    /// model that ships with the repository (`models/nano`).
+    /// model that ships with the repository (`models/nano`), which is compiled into this binary.
     #[arg(long)]
     model: Option<PathBuf>,
     /// Seed of the surface sample and of the token draws.
@@ -125,15 +127,104 @@ pub struct Options {
     threads: usize,
 }
 
-/// The folder `--model` names, or `$QUADLINK_MODEL`, or the repository's own model.
-pub fn model_dir(explicit: Option<&Path>) -> PathBuf {
-    if let Some(dir) = explicit {
-        return dir.to_path_buf();
+/// Where `generate`, `demo` and `reassemble --retrieval model` take the model from.
+#[derive(Clone, Debug)]
+pub enum ModelSource {
+    /// A model folder (`anchors/` and `links/` checkpoints, optionally `decoding.json`).
+    Dir(PathBuf),
+    /// The model compiled into this binary ([`crate::bundled`]).
+    Bundled(&'static BundledModel),
+}
+
+impl ModelSource {
+    /// The folder `--model` names, or `$QUADLINK_MODEL`, or the model compiled into this
+    /// binary.
+    ///
+    /// # Errors
+    /// When neither is given and this binary was built without the model (its sources had no
+    /// `models/nano` beside them).
+    pub fn resolve(explicit: Option<&Path>) -> Result<Self> {
+        if let Some(dir) = explicit {
+            return Ok(Self::Dir(dir.to_path_buf()));
+        }
+        if let Some(dir) = std::env::var_os("QUADLINK_MODEL") {
+            return Ok(Self::Dir(PathBuf::from(dir)));
+        }
+        match &crate::bundled::MODEL {
+            Some(model) => Ok(Self::Bundled(model)),
+            None => bail!(
+                "this quadlink was built without the model that ships with the repository (its sources had no models/nano beside them); pass --model DIR or set QUADLINK_MODEL"
+            ),
+        }
     }
-    if let Some(dir) = std::env::var_os("QUADLINK_MODEL") {
-        return PathBuf::from(dir);
+
+    /// The folder, or what stands for it, in messages and reports.
+    pub fn describe(&self) -> String {
+        match self {
+            Self::Dir(dir) => std::fs::canonicalize(dir).unwrap_or_else(|_| dir.clone()).display().to_string(),
+            Self::Bundled(model) => model.label.to_owned(),
+        }
     }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/nano")
+
+    /// One stage's checkpoint (`anchors` or `links`); `dir` is its [`stage_dir`](Self::stage_dir).
+    fn stage<'a>(&'a self, stage: &str, dir: &'a Path) -> CheckpointFiles<'a> {
+        match self {
+            Self::Dir(_) => CheckpointFiles::Dir(dir),
+            Self::Bundled(model) => CheckpointFiles::Memory { label: dir, files: if stage == "anchors" { model.anchors } else { model.links } },
+        }
+    }
+
+    /// The folder of one stage, or the label standing for it.
+    fn stage_dir(&self, stage: &str) -> PathBuf {
+        match self {
+            Self::Dir(dir) => dir.join(stage),
+            Self::Bundled(model) => Path::new(model.label).join(stage),
+        }
+    }
+
+    /// Fails, naming the folder, where it lacks either checkpoint.
+    fn check(&self) -> Result<()> {
+        if let Self::Dir(dir) = self
+            && (!dir.join("anchors").is_dir() || !dir.join("links").is_dir())
+        {
+            bail!(
+                "no model at {} (it needs `anchors/` and `links/` checkpoints); pass --model DIR, set QUADLINK_MODEL, or train one with `cargo xtask train`",
+                dir.display()
+            );
+        }
+        Ok(())
+    }
+
+    /// Its decoding settings: `decoding.json`, or the defaults where a folder has none.
+    fn decoding(&self) -> Result<Decoding> {
+        match self {
+            Self::Dir(dir) => Decoding::of_model(dir),
+            Self::Bundled(model) => Decoding::parse(model.decoding, &self.decoding_path()),
+        }
+    }
+
+    /// Where its decoding settings come from, for messages.
+    fn decoding_path(&self) -> PathBuf {
+        match self {
+            Self::Dir(dir) => dir.join(DECODING_FILE),
+            Self::Bundled(model) => Path::new(model.label).join(DECODING_FILE),
+        }
+    }
+
+    /// Stages I and II onto `device`.
+    pub fn load(&self, device: &ql_models::burn::tensor::Device) -> Result<QuadLinkModel> {
+        let (anchors, links) = (self.stage_dir("anchors"), self.stage_dir("links"));
+        QuadLinkModel::load_from(self.stage("anchors", &anchors), self.stage("links", &links), device)
+            .with_context(|| format!("loading the model in {}", self.describe()))
+    }
+
+    /// Stage II alone onto `device`.
+    pub fn load_links(&self, device: &ql_models::burn::tensor::Device) -> Result<(ql_models::LinkModel, ql_models::LinkModelConfig)> {
+        let dir = self.stage_dir("links");
+        let (links, config, _) = ql_models::load_link_model_from(self.stage("links", &dir), device)
+            .with_context(|| format!("loading the link model in {}", dir.display()))?;
+        Ok((links, config))
+    }
 }
 
 /// What `generate` made, for `demo` and the report.
@@ -244,19 +335,14 @@ pub fn print_report(r: &serde_json::Value) {
 
 /// Stages I–III on `input` (a mesh, sampled; or a cloud); `name` names it in errors.
 pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
-    let dir = model_dir(a.model.as_deref());
-    if !dir.join("anchors").is_dir() || !dir.join("links").is_dir() {
-        bail!(
-            "no model at {} (it needs `anchors/` and `links/` checkpoints); pass --model DIR, set QUADLINK_MODEL, or train one with `cargo xtask train`",
-            dir.display()
-        );
-    }
-    let d = Decoding::of_model(&dir)?.overridden(a);
-    d.check().map_err(|e| anyhow::anyhow!("{e} (from the options or {})", dir.join(DECODING_FILE).display()))?;
+    let source = ModelSource::resolve(a.model.as_deref())?;
+    source.check()?;
+    let d = source.decoding()?.overridden(a);
+    d.check().map_err(|e| anyhow::anyhow!("{e} (from the options or {})", source.decoding_path().display()))?;
     let backend = Backend::from_name(&a.backend)?;
     let device = backend.device()?;
     let bar = spinner("loading the model")?;
-    let model = QuadLinkModel::load(&dir, &device).with_context(|| format!("loading the model in {}", dir.display()))?;
+    let model = source.load(&device)?;
     bar.finish_and_clear();
     let n_points = model.n_points();
 
@@ -367,7 +453,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     });
     let report = json!({
         "input": name,
-        "model": std::fs::canonicalize(&dir).unwrap_or_else(|_| dir.clone()).display().to_string(),
+        "model": source.describe(),
         "seed": a.seed,
         "temperature": d.temperature,
         "centroid_scale": d.centroid_scale,
@@ -459,11 +545,16 @@ impl Decoding {
     /// The settings of the model in `dir`: its `decoding.json`, or the defaults without one.
     pub fn of_model(dir: &Path) -> Result<Self> {
         let path = dir.join(DECODING_FILE);
-        match std::fs::read_to_string(&path) {
-            Ok(text) => serde_json::from_str(&text).with_context(|| format!("{}: not a decoding file", path.display())),
+        match std::fs::read(&path) {
+            Ok(bytes) => Self::parse(&bytes, &path),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Self::default()),
             Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
         }
+    }
+
+    /// The settings in the JSON `bytes` of a `decoding.json`; `path` names it in errors.
+    fn parse(bytes: &[u8], path: &Path) -> Result<Self> {
+        serde_json::from_slice(bytes).with_context(|| format!("{}: not a decoding file", path.display()))
     }
 
     fn overridden(mut self, a: &Options) -> Self {

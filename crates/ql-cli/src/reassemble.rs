@@ -48,7 +48,8 @@ pub struct Args {
     /// Seed of the oracle embedding (and of the surface sample the learned link model sees).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Model folder for `--retrieval model` (its `links/` checkpoint embeds the anchors).
+    /// Model folder for `--retrieval model` (its `links/` checkpoint embeds the anchors);
+    /// default: `$QUADLINK_MODEL`, else the model compiled into this binary (`models/nano`).
     #[arg(long)]
     model: Option<PathBuf>,
     /// Write the report as JSON here.
@@ -174,9 +175,8 @@ pub fn run(a: &Args) -> Result<()> {
 /// `links/` checkpoint is loaded).
 #[cfg(feature = "models")]
 fn learned_embedding(a: &Args, mesh: &PolyMesh, centroids: &[ql_mesh::nalgebra::Point3<f64>]) -> Result<(Vec<f32>, Vec<f32>, usize)> {
-    let dir = crate::pipeline::model_dir(a.model.as_deref()).join("links");
     let device = ql_models::Backend::Flex.device()?;
-    let (links, config, _) = ql_models::load_link_model(&dir, &device).with_context(|| format!("loading the link model in {}", dir.display()))?;
+    let (links, config) = crate::pipeline::ModelSource::resolve(a.model.as_deref())?.load_links(&device)?;
     let s = ql_mesh::sample_surface(mesh, &ql_mesh::SampleConfig { n_points: config.encoder.n_points, seed: a.seed })?;
     let points: Vec<f32> = s.points.iter().zip(&s.normals).flat_map(|(p, n)| [p.x, p.y, p.z, n.x, n.y, n.z].map(|v| v as f32)).collect();
     let (v, c) = ql_models::pipeline::embed_anchors(&links, &device, &points, mesh.positions(), centroids);

@@ -314,6 +314,34 @@ fn demo_writes_meshes_and_pictures_with_the_shipped_model() {
 }
 
 #[test]
+fn the_default_model_is_the_shipped_folder_compiled_in() {
+    // Without `--model` or `$QUADLINK_MODEL`, `generate` runs the copy of `models/nano`
+    // compiled into the binary (build.rs), so it works wherever the binary is installed; it
+    // gives the same mesh, byte for byte, as the folder itself.
+    let dir = tempfile::tempdir().unwrap();
+    let input = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demo.obj");
+    let folder = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/nano");
+    let run = |name: &str, model: Option<&Path>| -> (Vec<u8>, Value) {
+        let (out, json) = (dir.path().join(format!("{name}.obj")), dir.path().join(format!("{name}.json")));
+        let mut command = Command::new(env!("CARGO_BIN_EXE_quadlink"));
+        command.env_remove("QUADLINK_MODEL").current_dir(dir.path());
+        command.args(["generate", input.to_str().unwrap(), "-o", out.to_str().unwrap(), "--candidates", "2", "--json", json.to_str().unwrap()]);
+        if let Some(m) = model {
+            command.args(["--model", m.to_str().unwrap()]);
+        }
+        let r = command.output().unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        (std::fs::read(out).unwrap(), serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap())
+    };
+    let (bundled, bundled_report) = run("bundled", None);
+    let (from_folder, folder_report) = run("folder", Some(&folder));
+    assert_eq!(bundled_report["model"], "models/nano (compiled into quadlink)");
+    assert!(folder_report["model"].as_str().unwrap().ends_with("nano"), "{folder_report}");
+    assert_eq!(bundled_report["fit_radius"], folder_report["fit_radius"], "the folder's decoding.json is compiled in too");
+    assert!(bundled == from_folder, "the compiled-in model gave another mesh than models/nano");
+}
+
+#[test]
 fn reassemble_retrieves_in_the_shipped_models_link_embedding() {
     let dir = tempfile::tempdir().unwrap();
     // A shape the shipped model was trained on: its own anchors, retrieved in the learned space.

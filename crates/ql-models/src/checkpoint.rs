@@ -10,8 +10,11 @@
 //! ```
 //!
 //! A checkpoint is written into a temporary sibling directory and renamed into place, so an
-//! interrupted save leaves the previous checkpoint whole.
+//! interrupted save leaves the previous checkpoint whole. It is read from a directory or, as
+//! [`CheckpointFiles::Memory`], from the same files held in memory (a model compiled into a
+//! program with `include_bytes!`).
 
+use std::borrow::Cow;
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -95,20 +98,72 @@ struct VersionOnly {
     format_version: u32,
 }
 
+/// Where a checkpoint's files are read from.
+#[derive(Clone, Copy, Debug)]
+pub enum CheckpointFiles<'a> {
+    /// A checkpoint directory.
+    Dir(&'a Path),
+    /// The files of a checkpoint directory held in memory, by file name (`checkpoint.json`,
+    /// `config.json`, `model.bpk`, ...). `label` stands for the directory in messages.
+    Memory {
+        /// What errors call the checkpoint, as they would its directory.
+        label: &'a Path,
+        /// `(file name, contents)`.
+        files: &'a [(&'a str, &'a [u8])],
+    },
+}
+
+impl<'a> CheckpointFiles<'a> {
+    /// The path that names file `name` of this checkpoint in messages.
+    pub fn path(&self, name: &str) -> PathBuf {
+        match self {
+            Self::Dir(dir) => dir.join(name),
+            Self::Memory { label, .. } => label.join(name),
+        }
+    }
+
+    /// The contents of file `name`.
+    ///
+    /// # Errors
+    /// [`ModelError::Io`] naming the file when it cannot be read or is not among the files
+    /// held in memory.
+    pub fn read(&self, name: &str) -> Result<Cow<'a, [u8]>, ModelError> {
+        match *self {
+            Self::Dir(dir) => {
+                let path = dir.join(name);
+                fs::read(&path).map(Cow::Owned).map_err(|e| ModelError::io(path, e))
+            }
+            Self::Memory { label, files } => match files.iter().find(|(n, _)| *n == name) {
+                Some((_, bytes)) => Ok(Cow::Borrowed(*bytes)),
+                None => Err(ModelError::io(label.join(name), std::io::Error::new(std::io::ErrorKind::NotFound, "not among the checkpoint's files in memory"))),
+            },
+        }
+    }
+}
+
 /// Reads and checks `DIR/checkpoint.json`.
 ///
 /// # Errors
 /// [`ModelError::FormatVersion`] for another format version (the message says how to
 /// regenerate the checkpoint), [`ModelError::Io`] or [`ModelError::Checkpoint`] otherwise.
 pub fn read_meta(dir: &Path, kind: ModelKind) -> Result<CheckpointMeta, ModelError> {
-    let path = dir.join("checkpoint.json");
-    let text = fs::read_to_string(&path).map_err(|e| ModelError::io(&path, e))?;
+    read_meta_in(CheckpointFiles::Dir(dir), kind)
+}
+
+/// [`read_meta`] for a checkpoint's files wherever they are.
+///
+/// # Errors
+/// As [`read_meta`].
+pub fn read_meta_in(files: CheckpointFiles<'_>, kind: ModelKind) -> Result<CheckpointMeta, ModelError> {
+    let path = files.path("checkpoint.json");
+    let bytes = files.read("checkpoint.json")?;
     let bad = |message: String| ModelError::Checkpoint { path: path.clone(), message };
-    let version: VersionOnly = serde_json::from_str(&text).map_err(|e| bad(format!("not a checkpoint: {e}")))?;
+    let text = std::str::from_utf8(&bytes).map_err(|e| bad(format!("not UTF-8: {e}")))?;
+    let version: VersionOnly = serde_json::from_str(text).map_err(|e| bad(format!("not a checkpoint: {e}")))?;
     if version.format_version != FORMAT_VERSION {
         return Err(ModelError::FormatVersion { path, found: version.format_version, expected: FORMAT_VERSION });
     }
-    let meta: CheckpointMeta = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let meta: CheckpointMeta = serde_json::from_str(text).map_err(|e| bad(e.to_string()))?;
     if meta.kind != kind {
         return Err(bad(format!("holds a {:?} model, not a {kind:?} model", meta.kind)));
     }

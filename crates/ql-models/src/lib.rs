@@ -63,7 +63,7 @@ pub use pipeline::{Prediction, QuadLinkModel};
 pub use preset::Preset;
 pub use sample::{DecodePath, Generated, SamplerConfig, generate};
 pub use schedule::LrSchedule;
-pub use train::{AnchorTrainer, LinkTrainer, Progress, TrainConfig, export_model, load_anchor_model, load_link_model};
+pub use train::{AnchorTrainer, LinkTrainer, Progress, TrainConfig, export_model, load_anchor_model, load_anchor_model_from, load_link_model, load_link_model_from};
 pub use triplet::TripletSchedule;
 
 /// Reads a float tensor back to the host as `f32`s (row-major).

@@ -12,9 +12,10 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use ql_mesh::{LEVELS, dequantize_point, nalgebra::Point3};
 use ql_token::Vocab;
 
-use crate::checkpoint::CheckpointMeta;
+use crate::checkpoint::{CheckpointFiles, CheckpointMeta};
 use crate::link::{CENTROID, VERTEX};
-use crate::{AnchorModel, AnchorModelConfig, Generated, LinkModel, LinkModelConfig, ModelError, SamplerConfig, generate, load_anchor_model, load_link_model};
+use crate::{AnchorModel, AnchorModelConfig, Generated, LinkModel, LinkModelConfig, ModelError, SamplerConfig, generate};
+use crate::train::{load_anchor_model_from, load_link_model_from};
 
 /// A trained QuadLink model: Stage I and Stage II, loaded from one folder.
 #[derive(Debug)]
@@ -59,11 +60,21 @@ impl QuadLinkModel {
     /// Loads `dir/anchors` and `dir/links` onto `device`.
     ///
     /// # Errors
-    /// What [`load_anchor_model`] and [`load_link_model`] report (the file, and what is
+    /// What [`load_anchor_model`](crate::load_anchor_model) and
+    /// [`load_link_model`](crate::load_link_model) report (the file, and what is
     /// wrong with it); [`ModelError::Config`] if the two models expect different point clouds.
     pub fn load(dir: &Path, device: &Device) -> Result<Self, ModelError> {
-        let (anchors, anchor_config, vocab, anchor_meta) = load_anchor_model(&dir.join("anchors"), device)?;
-        let (links, link_config, link_meta) = load_link_model(&dir.join("links"), device)?;
+        Self::load_from(CheckpointFiles::Dir(&dir.join("anchors")), CheckpointFiles::Dir(&dir.join("links")), device)
+    }
+
+    /// Loads the two checkpoints from their files wherever they are: a model folder's
+    /// `anchors/` and `links/`, or their files held in memory (a model compiled into a program).
+    ///
+    /// # Errors
+    /// As [`load`](Self::load).
+    pub fn load_from(anchors: CheckpointFiles<'_>, links: CheckpointFiles<'_>, device: &Device) -> Result<Self, ModelError> {
+        let (anchors, anchor_config, vocab, anchor_meta) = load_anchor_model_from(anchors, device)?;
+        let (links, link_config, link_meta) = load_link_model_from(links, device)?;
         Ok(Self { anchors, anchor_config, anchor_meta, links, link_config, link_meta, vocab, device: device.clone() })
     }
 

@@ -20,7 +20,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use ql_mesh::Rng;
 use ql_token::Vocab;
 
-use crate::checkpoint::{self, CheckpointMeta, ModelKind, StepRecord, TokenizerMode, record_error};
+use crate::checkpoint::{self, CheckpointFiles, CheckpointMeta, ModelKind, StepRecord, TokenizerMode, record_error};
 use crate::data::{AnchorExample, LinkExample, TokenBatch};
 use crate::fused::target_nll;
 use crate::optim::HostAdamW;
@@ -238,9 +238,11 @@ impl<M: Module, C> Trainer<M, C> {
 /// Applying the record draws each fresh parameter from burn's generator, so building and
 /// applying run under [`with_generator`](crate::with_generator): unlocked, a load in one
 /// thread changes the weights a seeded initialisation in another gets.
-fn load_weights<M: Module>(init: impl FnOnce() -> M, weights: &Path) -> Result<M, ModelError> {
-    let record = burn::store::ModuleRecord::load(weights).map_err(|e| record_error(weights, e))?.cast_to_module_dtype();
-    crate::with_generator(|| init().try_load_record(record)).map_err(|e| record_error(weights, e))
+fn load_weights<M: Module>(init: impl FnOnce() -> M, files: CheckpointFiles<'_>) -> Result<M, ModelError> {
+    let path = files.path("model.bpk");
+    let bytes = burn::tensor::Bytes::from_bytes_vec(files.read("model.bpk")?.into_owned());
+    let record = burn::store::ModuleRecord::from_bytes(bytes).map_err(|e| record_error(&path, e))?.cast_to_module_dtype();
+    crate::with_generator(|| init().try_load_record(record)).map_err(|e| record_error(&path, e))
 }
 
 /// Casts every float parameter of a module to one dtype.
@@ -285,6 +287,12 @@ fn save_config(config: &impl Config, path: &Path) -> Result<(), ModelError> {
 
 fn load_config<C: Config>(path: &Path) -> Result<C, ModelError> {
     C::load(path).map_err(|e| ModelError::Checkpoint { path: path.to_owned(), message: e.to_string() })
+}
+
+/// A checkpoint's `config.json`.
+fn load_model_config<C: Config>(files: CheckpointFiles<'_>) -> Result<C, ModelError> {
+    let bytes = files.read("config.json")?;
+    C::load_binary(&bytes).map_err(|e| ModelError::Checkpoint { path: files.path("config.json"), message: e.to_string() })
 }
 
 fn load_optimizer(dir: &Path, config: &TrainConfig) -> Result<ModuleOptimizer, ModelError> {
@@ -392,21 +400,29 @@ impl AnchorTrainer {
 /// [`ModelError::FormatVersion`] for a checkpoint of another format version,
 /// [`ModelError::Checkpoint`] for one that does not parse or does not fit its config.
 pub fn load_anchor_model(dir: &Path, device: &Device) -> Result<(AnchorModel, AnchorModelConfig, Vocab, CheckpointMeta), ModelError> {
-    let meta = checkpoint::read_meta(dir, ModelKind::Anchors)?;
-    let meta_path = dir.join("checkpoint.json");
+    load_anchor_model_from(CheckpointFiles::Dir(dir), device)
+}
+
+/// [`load_anchor_model`] from a checkpoint's files wherever they are (e.g. in memory).
+///
+/// # Errors
+/// As [`load_anchor_model`].
+pub fn load_anchor_model_from(files: CheckpointFiles<'_>, device: &Device) -> Result<(AnchorModel, AnchorModelConfig, Vocab, CheckpointMeta), ModelError> {
+    let meta = checkpoint::read_meta_in(files, ModelKind::Anchors)?;
+    let meta_path = files.path("checkpoint.json");
     let vocab = meta
         .tokenizer
         .as_ref()
         .and_then(TokenizerMode::vocab)
         .ok_or_else(|| ModelError::Checkpoint { path: meta_path.clone(), message: "no known tokenizer mode".into() })?;
-    let config: AnchorModelConfig = load_config(&dir.join("config.json"))?;
+    let config: AnchorModelConfig = load_model_config(files)?;
     if config.decoder.vocab_size != vocab.size() as usize {
         return Err(ModelError::Checkpoint {
             path: meta_path,
             message: format!("the decoder has {} tokens but the tokenizer `{}` has {}", config.decoder.vocab_size, vocab.layout, vocab.size()),
         });
     }
-    let model = load_weights(|| config.init(device), &dir.join("model.bpk"))?;
+    let model = load_weights(|| config.init(device), files)?;
     Ok((model, config, vocab, meta))
 }
 
@@ -483,9 +499,17 @@ impl LinkTrainer {
 /// # Errors
 /// As [`load_anchor_model`].
 pub fn load_link_model(dir: &Path, device: &Device) -> Result<(LinkModel, LinkModelConfig, CheckpointMeta), ModelError> {
-    let meta = checkpoint::read_meta(dir, ModelKind::Links)?;
-    let config: LinkModelConfig = load_config(&dir.join("config.json"))?;
-    let model = load_weights(|| config.init(device), &dir.join("model.bpk"))?;
+    load_link_model_from(CheckpointFiles::Dir(dir), device)
+}
+
+/// [`load_link_model`] from a checkpoint's files wherever they are (e.g. in memory).
+///
+/// # Errors
+/// As [`load_anchor_model`].
+pub fn load_link_model_from(files: CheckpointFiles<'_>, device: &Device) -> Result<(LinkModel, LinkModelConfig, CheckpointMeta), ModelError> {
+    let meta = checkpoint::read_meta_in(files, ModelKind::Links)?;
+    let config: LinkModelConfig = load_model_config(files)?;
+    let model = load_weights(|| config.init(device), files)?;
     Ok((model, config, meta))
 }
 

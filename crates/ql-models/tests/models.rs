@@ -8,7 +8,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use ql_mesh::PolyMesh;
 use ql_mesh::generators::{BoxParams, CylinderParams, TorusParams, box_mesh, cylinder, torus};
-use ql_models::checkpoint::{FORMAT_VERSION, read_meta, ModelKind};
+use ql_models::checkpoint::{CheckpointFiles, FORMAT_VERSION, read_meta, ModelKind};
 use ql_models::data::{AnchorExample, LinkExample, TokenBatch, frame};
 use ql_models::hourglass::HourglassConfig;
 use ql_models::train::{anchor_loss, embed, epoch_order, token_nll};
@@ -489,6 +489,24 @@ fn a_model_folder_loads_and_predicts_anchors_with_unit_embeddings() {
     let again = model.predict(&points, None, &sampler).expect("predict");
     assert_eq!((again.generated.tokens, again.vertex_embeddings), (p.generated.tokens, p.vertex_embeddings));
     assert!(matches!(model.predict(&points[..7], None, &sampler), Err(ModelError::Example { .. })));
+    // The same files held in memory (as `quadlink` holds the shipped model) load the same
+    // model; a file missing from memory is named with the label standing for the folder.
+    let read = |stage: &str| -> Vec<(String, Vec<u8>)> {
+        ["checkpoint.json", "config.json", "model.bpk"].iter().map(|f| (f.to_string(), std::fs::read(dir.path().join(stage).join(f)).unwrap())).collect()
+    };
+    let (anchor_files, link_files) = (read("anchors"), read("links"));
+    fn as_slices(files: &[(String, Vec<u8>)]) -> Vec<(&str, &[u8])> {
+        files.iter().map(|(n, b)| (n.as_str(), b.as_slice())).collect()
+    }
+    let (a, l) = (as_slices(&anchor_files), as_slices(&link_files));
+    fn memory<'a>(label: &'a str, files: &'a [(&'a str, &'a [u8])]) -> CheckpointFiles<'a> {
+        CheckpointFiles::Memory { label: std::path::Path::new(label), files }
+    }
+    let held = ql_models::QuadLinkModel::load_from(memory("bundled/anchors", &a), memory("bundled/links", &l), &inner).expect("load from memory");
+    let (from_memory, from_dir) = (held.predict(&points, None, &sampler).expect("predict"), model.predict(&points, None, &sampler).expect("predict"));
+    assert_eq!((from_memory.generated.tokens, from_memory.vertex_embeddings), (from_dir.generated.tokens, from_dir.vertex_embeddings));
+    let err = ql_models::QuadLinkModel::load_from(memory("bundled/anchors", &a), memory("bundled/links", &l[..2]), &inner).unwrap_err().to_string();
+    assert!(err.contains("bundled/links/model.bpk"), "{err}");
     // A folder without a links checkpoint names what is missing.
     std::fs::remove_dir_all(dir.path().join("links")).unwrap();
     let err = ql_models::QuadLinkModel::load(dir.path(), &inner).unwrap_err().to_string();
