@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! train export --anchors RUN_A|MODEL/anchors --links RUN_L|MODEL/links --out MODEL2 [--full]
-//! train score --run RUN --data DIR [--split train|test] [--greedy | --mismatched] [--limit N]
+//! train score --run RUN --data DIR [--split train|test] [--greedy | --mismatched] [--masked] [--limit N]
 //! train anchors|links --data DIR [--repeat K] [--hold-out N] [--data DIR2 …] --out RUN
 //!       [--preset nano|tiny|paper] [--backend flex|ndarray|wgpu]
 //!       [--epochs E | --steps N] [--batch B] [--lr X] [--warmup N] [--seed S]
@@ -635,9 +635,14 @@ fn main() -> Result<()> {
 /// With `--mismatched`, each sequence is scored with the point cloud of the next scored mesh of
 /// the split (cyclically): the rise of the loss over the matched score is what the point
 /// cloud tells the model.
+///
+/// With `--masked`, each target's loss is also taken over the tokens the grammar allows at its
+/// position only (`masked_mean_nll`), as constrained decoding renormalises them: the loss
+/// that compares models of different vocabularies (a per-axis model spends probability on the
+/// other axes' ids, which decoding never draws).
 fn score(rest: &[String]) -> Result<()> {
     let (mut run, mut data, mut split, mut greedy, mut limit) = (None, None, "test".to_string(), false, usize::MAX);
-    let mut mismatched = false;
+    let (mut mismatched, mut masked) = (false, false);
     let mut it = rest.iter();
     while let Some(flag) = it.next() {
         let mut value = || it.next().with_context(|| format!("{flag} needs a value"));
@@ -647,6 +652,7 @@ fn score(rest: &[String]) -> Result<()> {
             "--split" => split = value()?.clone(),
             "--greedy" => greedy = true,
             "--mismatched" => mismatched = true,
+            "--masked" => masked = true,
             "--limit" => limit = value()?.parse().context("--limit")?,
             other => bail!("unknown option `{other}`\n{USAGE}"),
         }
@@ -660,7 +666,11 @@ fn score(rest: &[String]) -> Result<()> {
     let (checkpoint, _) = checkpoint_of(&run)?;
     let (model, config, vocab, meta) = ql_models::load_anchor_model(&checkpoint, &device)?;
     let (rows, _) = read_split(&data, &split)?;
-    println!("id\ttargets\tmean_nll\tfirst_point_nll\tmax_nll\tmax_at{}", if greedy { "\tgreedy_agrees\tgreedy_tokens\ttrue_tokens" } else { "" });
+    println!(
+        "id\ttargets\tmean_nll\tfirst_point_nll\tmax_nll\tmax_at{}{}",
+        if masked { "\tmasked_mean_nll" } else { "" },
+        if greedy { "\tgreedy_agrees\tgreedy_tokens\ttrue_tokens" } else { "" }
+    );
     let mut examples = Vec::new();
     for (i, row) in rows.iter().enumerate().take(limit) {
         let mesh = ql_mesh::read_mesh(&row.file)?;
@@ -681,7 +691,7 @@ fn score(rest: &[String]) -> Result<()> {
             e.points = cloud;
         }
     }
-    let (mut total, mut targets, mut exact, mut scored) = (0.0f64, 0usize, 0usize, 0usize);
+    let (mut total, mut targets, mut exact, mut scored, mut masked_total) = (0.0f64, 0usize, 0usize, 0usize, 0.0f64);
     for e in &examples {
         let batch = ql_models::data::TokenBatch::new(&[e], vocab);
         let nll = ql_models::to_vec(ql_models::train::token_nll(&model, &batch, &device));
@@ -691,6 +701,11 @@ fn score(rest: &[String]) -> Result<()> {
         // The first three targets: the first vertex's coordinates, from which the rest follows.
         let first: f32 = nll.iter().take(3).sum();
         let mut line = format!("{}\t{n}\t{:.5}\t{first:.4}\t{max:.4}\t{at}", e.name, sum / n.max(1) as f64);
+        if masked {
+            let m: f64 = ql_models::train::masked_token_nll(&model, &batch, vocab, &device).with_context(|| format!("{}: masked scoring", e.name))?.iter().sum();
+            masked_total += m;
+            let _ = write!(line, "\t{:.5}", m / n.max(1) as f64);
+        }
         if greedy {
             let g = ql_models::generate(&model, &e.points, e.topology, vocab, &ql_models::SamplerConfig::greedy(), &device)?;
             let agree = g.tokens.iter().zip(&e.tokens).take_while(|(a, b)| a == b).count();
@@ -711,7 +726,9 @@ fn score(rest: &[String]) -> Result<()> {
             "mean_nll": total / targets.max(1) as f64,
             "greedy_exact": greedy.then_some(exact),
             "mismatched": mismatched,
+            "masked_mean_nll": masked.then(|| masked_total / targets.max(1) as f64),
         })
     );
     Ok(())
 }
+

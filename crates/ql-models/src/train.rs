@@ -146,6 +146,44 @@ pub fn token_nll(model: &AnchorModel, batch: &TokenBatch, device: &Device) -> Te
     nll * float_tensor(&batch.weights, [b, t], device)
 }
 
+/// The negative log-likelihood of each weighted target of the one-sequence `batch` with its
+/// softmax taken over the tokens the grammar allows at its position only, as grammar-constrained
+/// decoding renormalises them (`train score --masked`): in the targets' order, without the
+/// forced `<pad>`s after `<sep>`, and never above [`token_nll`] at the same target. It compares
+/// models of different vocabularies, e.g. a per-axis one, which also spends probability on the
+/// other axes' ids that decoding never draws.
+///
+/// # Errors
+/// [`ModelError::Example`] for a batch of more than one sequence; [`ModelError::Token`] for a
+/// sequence the grammar rejects.
+pub fn masked_token_nll(model: &AnchorModel, batch: &TokenBatch, vocab: Vocab, device: &Device) -> Result<Vec<f64>, ModelError> {
+    if batch.batch != 1 {
+        return Err(ModelError::Example { name: "batch".into(), message: format!("masked scoring takes one sequence, not {}", batch.batch) });
+    }
+    let (len, v) = (batch.len, vocab.size() as usize);
+    let points = float_tensor(&batch.points, [1, batch.n_points, 6], device);
+    let topology = model.topology.as_ref().map(|_| float_tensor(&batch.topology, [1, 1], device));
+    let logits = crate::to_vec(model.forward(points, topology, int_tensor(&batch.inputs, [1, len], device)));
+    // Bounded as sampling bounds it: <bos>, 3 per point, <sep> <pad> <pad>, <eos>.
+    let mut grammar = ql_token::Grammar::new(vocab, model.decoder.max_tokens().saturating_sub(5) / 3);
+    let mut allowed = vec![false; v];
+    let mut out = Vec::new();
+    for (j, (&target, &weight)) in batch.targets.iter().zip(&batch.weights).enumerate() {
+        if weight == 0.0 {
+            continue;
+        }
+        let target = target as u32;
+        grammar.mask(&mut allowed);
+        grammar.push(target)?;
+        let row = &logits[j * v..(j + 1) * v];
+        let kept = || row.iter().zip(&allowed).filter(|&(_, &a)| a).map(|(&x, _)| f64::from(x));
+        let top = kept().fold(f64::NEG_INFINITY, f64::max);
+        let lse = top + kept().map(|x| (x - top).exp()).sum::<f64>().ln();
+        out.push(lse - f64::from(row[target as usize]));
+    }
+    Ok(out)
+}
+
 /// The triplet loss of one link example under `model`.
 pub fn link_loss(model: &LinkModel, example: &LinkExample, k: usize, margin: f64, device: &Device) -> Tensor<1> {
     let n = example.points.len() / 6;

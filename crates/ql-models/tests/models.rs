@@ -11,7 +11,7 @@ use ql_mesh::generators::{BoxParams, CylinderParams, TorusParams, box_mesh, cyli
 use ql_models::checkpoint::{CheckpointFiles, FORMAT_VERSION, read_meta, ModelKind};
 use ql_models::data::{AnchorExample, LinkExample, TokenBatch, frame};
 use ql_models::hourglass::HourglassConfig;
-use ql_models::train::{anchor_loss, embed, epoch_order, token_nll};
+use ql_models::train::{anchor_loss, embed, epoch_order, masked_token_nll, token_nll};
 use ql_models::{
     AnchorModelConfig, AnchorTrainer, Backend, DecodePath, HostHourglass, LinkModelConfig, LinkTrainer, LrSchedule, ModelError, PointEncoderConfig, SamplerConfig,
     TrainConfig, TripletSchedule, generate, init_seeded, load_anchor_model, to_vec, triplet,
@@ -284,6 +284,32 @@ fn checkpoints_round_trip_bit_exactly_and_resume_or_continue_the_same_run() {
     let mean = nll.iter().map(|&x| f64::from(x)).sum::<f64>() / batch.n_targets() as f64;
     let loss = f64::from(anchor_loss(&loaded, &batch, &inner).into_scalar::<f32>());
     assert!((mean - loss).abs() < 1e-5 * loss, "mean of token_nll {mean} vs anchor_loss {loss}");
+
+    // `train score --masked`: each target's loss with the softmax over the grammar's allowed
+    // tokens only. Against the reference (the full softmax's probabilities renormalised over
+    // the allowed set): one value per target, none above the unmasked loss, and lower in sum.
+    let one = TokenBatch::new(&[&examples[0]], vocab);
+    let masked = masked_token_nll(&loaded, &one, vocab, &inner).expect("masked");
+    let plain: Vec<f64> = to_vec(token_nll(&loaded, &one, &inner)).iter().zip(&one.weights).filter(|&(_, &w)| w > 0.0).map(|(&l, _)| f64::from(l)).collect();
+    let full = to_vec(loaded.forward(points_tensor(&e.points, &inner), None, tokens_tensor(&one.inputs, &inner)));
+    let v = vocab.size() as usize;
+    let mut grammar = ql_token::Grammar::new(vocab, 1000);
+    let mut allowed = vec![false; v];
+    let mut reference = Vec::new();
+    for (j, (&t, &w)) in one.targets.iter().zip(&one.weights).enumerate() {
+        if w > 0.0 {
+            grammar.mask(&mut allowed);
+            let p: Vec<f64> = full[j * v..(j + 1) * v].iter().map(|&x| f64::from(x).exp()).collect();
+            let kept: f64 = p.iter().zip(&allowed).filter(|&(_, &a)| a).map(|(x, _)| x).sum();
+            reference.push(-(p[t as usize] / kept).ln());
+            grammar.push(t as u32).unwrap();
+        }
+    }
+    assert_eq!((masked.len(), plain.len()), (one.n_targets(), one.n_targets()));
+    assert!(masked.iter().zip(&reference).all(|(m, r)| (m - r).abs() < 1e-3), "{masked:?} against the reference {reference:?}");
+    assert!(masked.iter().zip(&plain).all(|(&m, &p)| m >= 0.0 && m <= p + 1e-4), "{masked:?} against {plain:?}");
+    assert!(masked.iter().sum::<f64>() < plain.iter().sum::<f64>() - 1e-3);
+    assert!(matches!(masked_token_nll(&loaded, &batch, vocab, &inner), Err(ModelError::Example { .. })), "one sequence at a time");
 
     // Resuming continues the same run: the same losses as training straight through.
     let (mut resumed, _) = AnchorTrainer::resume(&ckpt, &device).expect("resume");
