@@ -749,6 +749,8 @@ pub struct DemoArgs {
 
 pub fn demo(a: &DemoArgs) -> Result<()> {
     let input = ql_mesh::io::read_obj(DEMO_SHAPE.as_bytes(), Path::new("demo.obj"))?.mesh;
+    // A missing model is reported before anything is said about the shape.
+    ModelSource::resolve(a.options.model.as_deref())?.check()?;
     eprintln!("the demo shape is one of the shipped model's training shapes (see docs/MODEL.md)");
     let out = generate(&input, "the bundled demo shape", &a.options)?;
     std::fs::create_dir_all(&a.output).with_context(|| format!("creating {}", a.output.display()))?;
