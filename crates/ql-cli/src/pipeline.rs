@@ -166,6 +166,14 @@ impl ModelSource {
         }
     }
 
+    /// The folder, or the label standing for it, that its files' paths start with.
+    fn root(&self) -> &Path {
+        match self {
+            Self::Dir(dir) => dir,
+            Self::Bundled(model) => Path::new(model.label),
+        }
+    }
+
     /// One stage's checkpoint (`anchors` or `links`); `dir` is its [`stage_dir`](Self::stage_dir).
     fn stage<'a>(&'a self, stage: &str, dir: &'a Path) -> CheckpointFiles<'a> {
         match self {
@@ -176,10 +184,7 @@ impl ModelSource {
 
     /// The folder of one stage, or the label standing for it.
     fn stage_dir(&self, stage: &str) -> PathBuf {
-        match self {
-            Self::Dir(dir) => dir.join(stage),
-            Self::Bundled(model) => Path::new(model.label).join(stage),
-        }
+        self.root().join(stage)
     }
 
     /// Fails, naming the folder, where it lacks either checkpoint.
@@ -205,10 +210,7 @@ impl ModelSource {
 
     /// Where its decoding settings come from, for messages.
     fn decoding_path(&self) -> PathBuf {
-        match self {
-            Self::Dir(dir) => dir.join(DECODING_FILE),
-            Self::Bundled(model) => Path::new(model.label).join(DECODING_FILE),
-        }
+        self.root().join(DECODING_FILE)
     }
 
     /// Stages I and II onto `device`.

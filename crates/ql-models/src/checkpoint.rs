@@ -129,13 +129,10 @@ impl<'a> CheckpointFiles<'a> {
     /// held in memory.
     pub fn read(&self, name: &str) -> Result<Cow<'a, [u8]>, ModelError> {
         match *self {
-            Self::Dir(dir) => {
-                let path = dir.join(name);
-                fs::read(&path).map(Cow::Owned).map_err(|e| ModelError::io(path, e))
-            }
-            Self::Memory { label, files } => match files.iter().find(|(n, _)| *n == name) {
+            Self::Dir(_) => fs::read(self.path(name)).map(Cow::Owned).map_err(|e| ModelError::io(self.path(name), e)),
+            Self::Memory { files, .. } => match files.iter().find(|(n, _)| *n == name) {
                 Some((_, bytes)) => Ok(Cow::Borrowed(*bytes)),
-                None => Err(ModelError::io(label.join(name), std::io::Error::new(std::io::ErrorKind::NotFound, "not among the checkpoint's files in memory"))),
+                None => Err(ModelError::io(self.path(name), std::io::Error::new(std::io::ErrorKind::NotFound, "not among the checkpoint's files in memory"))),
             },
         }
     }

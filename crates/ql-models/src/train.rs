@@ -323,14 +323,10 @@ fn save_config(config: &impl Config, path: &Path) -> Result<(), ModelError> {
     config.save(path).map_err(|e| ModelError::io(path, e))
 }
 
-fn load_config<C: Config>(path: &Path) -> Result<C, ModelError> {
-    C::load(path).map_err(|e| ModelError::Checkpoint { path: path.to_owned(), message: e.to_string() })
-}
-
-/// A checkpoint's `config.json`.
-fn load_model_config<C: Config>(files: CheckpointFiles<'_>) -> Result<C, ModelError> {
-    let bytes = files.read("config.json")?;
-    C::load_binary(&bytes).map_err(|e| ModelError::Checkpoint { path: files.path("config.json"), message: e.to_string() })
+/// A checkpoint's configuration file `name` (`config.json`, `train.json`).
+fn load_config<C: Config>(files: CheckpointFiles<'_>, name: &str) -> Result<C, ModelError> {
+    let bytes = files.read(name)?;
+    C::load_binary(&bytes).map_err(|e| ModelError::Checkpoint { path: files.path(name), message: e.to_string() })
 }
 
 fn load_optimizer(dir: &Path, config: &TrainConfig) -> Result<ModuleOptimizer, ModelError> {
@@ -355,7 +351,7 @@ impl AnchorTrainer {
     /// See [`load_anchor_model`]; a missing optimiser state is an error too.
     pub fn resume(dir: &Path, device: &Device) -> Result<(Self, Vocab), ModelError> {
         let (model, model_config, vocab, meta) = load_anchor_model(dir, device)?;
-        let config: TrainConfig = load_config(&dir.join("train.json"))?;
+        let config: TrainConfig = load_config(CheckpointFiles::Dir(dir), "train.json")?;
         let optim = load_optimizer(dir, &config)?;
         let trainer = Self { model: Some(model), optim, model_config, config, step: meta.step, log: meta.log, device: device.clone() };
         Ok((trainer, vocab))
@@ -453,7 +449,7 @@ pub fn load_anchor_model_from(files: CheckpointFiles<'_>, device: &Device) -> Re
         .as_ref()
         .and_then(TokenizerMode::vocab)
         .ok_or_else(|| ModelError::Checkpoint { path: meta_path.clone(), message: "no known tokenizer mode".into() })?;
-    let config: AnchorModelConfig = load_model_config(files)?;
+    let config: AnchorModelConfig = load_config(files, "config.json")?;
     if config.decoder.vocab_size != vocab.size() as usize {
         return Err(ModelError::Checkpoint {
             path: meta_path,
@@ -480,7 +476,7 @@ impl LinkTrainer {
     /// See [`load_link_model`].
     pub fn resume(dir: &Path, device: &Device) -> Result<Self, ModelError> {
         let (model, model_config, meta) = load_link_model(dir, device)?;
-        let config: TrainConfig = load_config(&dir.join("train.json"))?;
+        let config: TrainConfig = load_config(CheckpointFiles::Dir(dir), "train.json")?;
         let optim = load_optimizer(dir, &config)?;
         Ok(Self { model: Some(model), optim, model_config, config, step: meta.step, log: meta.log, device: device.clone() })
     }
@@ -546,7 +542,7 @@ pub fn load_link_model(dir: &Path, device: &Device) -> Result<(LinkModel, LinkMo
 /// As [`load_anchor_model`].
 pub fn load_link_model_from(files: CheckpointFiles<'_>, device: &Device) -> Result<(LinkModel, LinkModelConfig, CheckpointMeta), ModelError> {
     let meta = checkpoint::read_meta_in(files, ModelKind::Links)?;
-    let config: LinkModelConfig = load_model_config(files)?;
+    let config: LinkModelConfig = load_config(files, "config.json")?;
     let model = load_weights(|| config.init(device), files)?;
     Ok((model, config, meta))
 }
