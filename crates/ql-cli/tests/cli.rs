@@ -119,7 +119,10 @@ fn bad_input_is_a_clear_error() {
     assert!(err.contains("bad.obj: line 4: corner 2: v index 9 is out of range"), "{err}");
     let out = run(&["info", dir.path().join("missing.obj").to_str().unwrap()]);
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.obj"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("missing.obj"), "{err}");
+    // The operating system's reason once, not again as the error's source.
+    assert_eq!(err.matches("(os error 2)").count(), 1, "{err}");
     let out = run(&["goldberg", "--m", "1", "--n", "3", "-o", dir.path().join("x.obj").to_str().unwrap()]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("m ≥ n"));
