@@ -2,9 +2,11 @@
 //! compile it in (`src/bundled.rs`): a binary that has it needs no model folder at run time,
 //! wherever it is copied or installed.
 //!
-//! The model is looked for in this crate's own folder first (`models/nano`, where a packaged
-//! copy of the crate would carry it) and then at the top of the workspace. Where neither holds
-//! every file, the binary is built without it and `generate` asks for `--model`.
+//! The model is looked for in this crate's own folder first (`models/nano`: in the repository
+//! `models` is a link to the workspace's `models/`, which `cargo package` follows, so the crate
+//! package carries the files) and then at the top of the workspace (a checkout where links are
+//! plain files). Where neither holds every file, the binary is built without it and `generate`
+//! asks for `--model`.
 
 use std::path::PathBuf;
 
