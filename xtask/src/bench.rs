@@ -23,6 +23,31 @@ pub(crate) fn build_quadlink() -> Result<PathBuf> {
     Ok(target_dir().join("release").join("quadlink"))
 }
 
+/// The options of the benchmarks that time a `quadlink` process: `--runs N` (default 3),
+/// `--quadlink BIN` (a given binary instead of a build) and `--no-docs` (leave the page).
+pub(crate) struct TimedRuns {
+    pub runs: usize,
+    pub bin: Option<PathBuf>,
+    pub docs: bool,
+}
+
+impl TimedRuns {
+    pub(crate) fn parse(args: &[&str], usage: &str) -> Result<Self> {
+        let mut o = TimedRuns { runs: 3, bin: None, docs: true };
+        let mut rest = args.iter();
+        while let Some(&a) = rest.next() {
+            match a {
+                "--runs" => o.runs = rest.next().context(usage.to_string())?.parse().context("--runs takes a number")?,
+                "--quadlink" => o.bin = Some(PathBuf::from(rest.next().context(usage.to_string())?)),
+                "--no-docs" => o.docs = false,
+                _ => bail!("{usage}"),
+            }
+        }
+        ensure!(o.runs > 0, "--runs must be at least 1");
+        Ok(o)
+    }
+}
+
 pub(crate) fn quadlink(bin: &Path, args: &[&str]) -> Result<String> {
     let out = Command::new(bin).args(args).output().with_context(|| format!("running {}", bin.display()))?;
     if !out.status.success() {

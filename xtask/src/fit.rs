@@ -8,11 +8,11 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail, ensure};
+use anyhow::{Context, Result, ensure};
 use ql_mesh::nalgebra::Vector3;
 use ql_mesh::{PolyMesh, Rng, read_mesh, write_mesh};
 
-use crate::bench::{build_quadlink, json_number, machine, quadlink, root, target_dir, update_section};
+use crate::bench::{TimedRuns, build_quadlink, json_number, machine, quadlink, root, target_dir, update_section};
 
 /// How far, on each axis, an artist mesh's vertices are moved before the fit: about five of the
 /// 1,024 quantisation levels of its [-1, 1]^3 frame.
@@ -29,17 +29,7 @@ struct Case {
 pub(crate) const USAGE: &str = "usage: cargo xtask bench fit [--runs N] [--quadlink BIN] [--no-docs]";
 
 pub fn run(args: &[&str]) -> Result<()> {
-    let (mut runs, mut bin, mut docs) = (3usize, None, true);
-    let mut rest = args.iter();
-    while let Some(&a) = rest.next() {
-        match a {
-            "--runs" => runs = rest.next().context(USAGE)?.parse().context("--runs takes a number")?,
-            "--quadlink" => bin = Some(PathBuf::from(rest.next().context(USAGE)?)),
-            "--no-docs" => docs = false,
-            _ => bail!(USAGE),
-        }
-    }
-    ensure!(runs > 0, "--runs must be at least 1");
+    let TimedRuns { runs, bin, docs } = TimedRuns::parse(args, USAGE)?;
     let bin = match bin {
         Some(b) => b,
         None => build_quadlink()?,

@@ -14,6 +14,9 @@
 //! - `cargo xtask bench assembly`: Stage III on ground-truth anchors in the paper's Table 2
 //!   layout (Euclidean and oracle retrieval × ablations), and its throughput.
 //! - `cargo xtask bench fit [--runs N]`: `quadlink fit` on jittered tori and artist meshes.
+//! - `cargo xtask bench generate [--runs N] [--quadlink BIN]`: `quadlink generate` with the
+//!   shipped model, end to end, on clouds of 10k to 1M points and on meshes, with where the time
+//!   goes.
 //! - `cargo xtask bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]`: ql-models'
 //!   tiny preset, training and decoding throughput per backend (the `models-bench` example of
 //!   `benches/`), beside the same model in PyTorch on CPU.
@@ -30,9 +33,10 @@
 mod assembly;
 mod bench;
 mod data;
-mod fit;
 mod eval;
 mod evaluate;
+mod fit;
+mod generate;
 mod models;
 mod plot;
 mod token;
@@ -42,7 +46,7 @@ mod tri2quad;
 use anyhow::{Result, bail};
 
 /// Every command xtask runs, with its main options (`usage` gives one command's in full).
-const USAGE: &str = "usage: cargo xtask data artist|goldberg|primitives [options] | train anchors|links|export|score|plot [options] | eval --model MODEL --data DIR [options] | bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly | bench fit [--runs N] [--quadlink BIN] [--no-docs] | bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]
+const USAGE: &str = "usage: cargo xtask data artist|goldberg|primitives [options] | train anchors|links|export|score|plot [options] | eval --model MODEL --data DIR [options] | bench info [--runs N] | bench token | bench tri2quad [--sizes 20k,200k,2m] | bench matching | bench eval [--no-python] | bench assembly | bench fit [--runs N] [--quadlink BIN] [--no-docs] | bench generate [--runs N] [--quadlink BIN] [--no-docs] | bench models [--backends flex,ndarray,wgpu] [--no-python] [--dev]
   (`cargo xtask COMMAND --help` prints a command's options)";
 
 /// The usage text for `args` (the command line after `cargo xtask`): the named command's when
@@ -60,6 +64,7 @@ fn usage(args: &[&str]) -> String {
         ["bench", "assembly", ..] => assembly::USAGE.into(),
         ["bench", "models", ..] => models::USAGE.into(),
         ["bench", "fit", ..] => fit::USAGE.into(),
+        ["bench", "generate", ..] => generate::USAGE.into(),
         _ => USAGE.into(),
     }
 }
@@ -89,6 +94,7 @@ fn main() -> Result<()> {
         ["bench", "assembly", rest @ ..] => assembly::run(rest),
         ["bench", "models", rest @ ..] => models::run(rest),
         ["bench", "fit", rest @ ..] => fit::run(rest),
+        ["bench", "generate", rest @ ..] => generate::run(rest),
         _ => bail!(USAGE),
     }
 }
@@ -123,7 +129,9 @@ mod tests {
             ("train (the example)", include_str!("../../benches/examples/train.rs"), usage(&["train"])),
             ("bench tri2quad", include_str!("tri2quad.rs"), usage(&["bench", "tri2quad"])),
             ("bench models", include_str!("models.rs"), usage(&["bench", "models"])),
-            ("bench fit", include_str!("fit.rs"), usage(&["bench", "fit"])),
+            // Both take `bench::TimedRuns`'s options.
+            ("bench fit", include_str!("bench.rs"), usage(&["bench", "fit"])),
+            ("bench generate", include_str!("bench.rs"), usage(&["bench", "generate"])),
         ];
         for (command, source, text) in &commands {
             let options = parsed_options(source);

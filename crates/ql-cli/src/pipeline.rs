@@ -10,7 +10,7 @@ use ql_assembly::{AssemblyConfig, AssemblyInput, CentroidTolerance, Retrieval, a
 use ql_mesh::clean::{CleanConfig, clean};
 use ql_mesh::io::{PlyEncoding, write_atomic, write_ply_labeled_points};
 use ql_mesh::nalgebra::{Point3, Vector3};
-use ql_mesh::{Normalization, PolyMesh, SampleConfig, estimate_normals, farthest_point_sampling, mesh_stats, read_mesh, sample_surface};
+use ql_mesh::{Normalization, PolyMesh, SampleConfig, estimate_normals_at, farthest_point_sampling, mesh_stats, read_mesh, sample_surface};
 use ql_models::checkpoint::CheckpointFiles;
 use ql_models::{Backend, QuadLinkModel, SamplerConfig};
 use rayon::prelude::*;
@@ -247,8 +247,11 @@ pub fn run(a: &Args) -> Result<()> {
         refuse_overwrite(extra, &[&a.input])?;
         ensure!(extra != &a.output, "{} is named both as the output mesh and as another output", extra.display());
     }
+    let start = Instant::now();
     let input = read_mesh(&a.input)?;
-    let out = generate(&input, &a.input.display().to_string(), &a.options)?;
+    let seconds_read = start.elapsed().as_secs_f64();
+    let mut out = generate(&input, &a.input.display().to_string(), &a.options)?;
+    out.report["seconds_read"] = json!(seconds_read);
     write_mesh(&a.output, &out.mesh)?;
     if let Some(path) = &a.anchors {
         let kinds: Vec<u8> = (0..out.anchors.len()).map(|i| u8::from(i >= out.n_vertices)).collect();
@@ -329,7 +332,18 @@ pub fn print_report(r: &serde_json::Value) {
     if !r["cd"].is_null() {
         println!("against the input (normalised to [-1, 1]^3): CD {}, HD {}", f("cd"), f("hd"));
     }
-    println!("seconds: stage I {}, stage II {}, stage III {}", f("seconds_stage_1"), f("seconds_stage_2"), f("seconds_stage_3"));
+    let parts = [
+        ("reading", "seconds_read"),
+        ("model", "seconds_load"),
+        ("point cloud", "seconds_cloud"),
+        ("stage I", "seconds_stage_1"),
+        ("stage II", "seconds_stage_2"),
+        ("stage III", "seconds_stage_3"),
+        ("comparing", "seconds_compare"),
+    ];
+    // Reports of earlier versions, and the demo's (no file read), lack some of them.
+    let parts: Vec<String> = parts.iter().filter(|(_, k)| r[*k].is_number()).map(|(label, k)| format!("{label} {}", f(k))).collect();
+    println!("seconds: {}", parts.join(", "));
     if r["candidate_workers"].as_u64().is_some_and(|w| w > 1) {
         println!("(summed over the candidates, which ran {} at a time in {} s)", r["candidate_workers"], f("seconds_candidates"));
     }
@@ -344,9 +358,13 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let backend = Backend::from_name(&a.backend)?;
     let device = backend.device()?;
     let bar = spinner("loading the model")?;
+    let start = Instant::now();
     let model = source.load(&device)?;
+    let seconds_load = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
     let n_points = model.n_points();
+
+    let start = Instant::now();
 
     // The model's frame: the input's bounding box scaled into [-1, 1]^3.
     let frame = Normalization::of_points(input.positions()).with_context(|| format!("{name}: no extent to normalise"))?;
@@ -357,18 +375,17 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         (s.points, s.normals)
     } else {
         let points: Vec<Point3<f64>> = input.positions().iter().map(|&p| frame.apply(p)).collect();
+        let keep: Vec<usize> = if points.len() <= n_points { (0..points.len()).collect() } else { farthest_point_sampling(&points, n_points, 0)? };
+        // Normals the file lacks are estimated at the kept points only, from the whole cloud.
         let normals = match input.normals() {
-            Some(n) => n.to_vec(),
-            None => estimate_normals(&points, 16),
+            Some(n) => keep.iter().map(|&i| n[i]).collect(),
+            None => estimate_normals_at(&points, &keep, 16),
         };
-        if points.len() <= n_points {
-            (points, normals)
-        } else {
-            let keep = farthest_point_sampling(&points, n_points, 0)?;
-            (keep.iter().map(|&i| points[i]).collect(), keep.iter().map(|&i| normals[i]).collect())
-        }
+        (keep.iter().map(|&i| points[i]).collect(), normals)
     };
     let cloud: Vec<f32> = positions.iter().zip(&normals).flat_map(|(p, n)| [p.x, p.y, p.z, n.x, n.y, n.z].map(|v| v as f32)).collect();
+    // Normalising, and sampling the mesh or estimating normals and thinning the cloud.
+    let seconds_cloud = start.elapsed().as_secs_f64();
 
     let config = AssemblyConfig {
         arities: a.arities.clone(),
@@ -428,6 +445,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let Choice { chosen, quad_choice, closest } = choose_candidate(&scores, &quad_ratios, &open_edges, d.quad_margin, d.open_margin);
     let Candidate { prediction: p, assembly, unit_mesh, fit, .. } = candidates.into_iter().nth(chosen).expect("choose_candidate picks one of the candidates");
 
+    let start = Instant::now();
     let (cd, hd) = if let Some(unit) = unit_input.as_ref().filter(|_| unit_mesh.n_faces() > 0) {
         let bar = spinner("comparing with the input")?;
         let d = ql_eval::chamfer_hausdorff(&unit_mesh, unit, &ql_eval::ChamferConfig::default())?;
@@ -436,6 +454,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     } else {
         (None, None)
     };
+    let seconds_compare = start.elapsed().as_secs_f64();
     let s = mesh_stats(&unit_mesh);
     // The Goldberg experiment's verdict, for a topology-conditioned run.
     let goldberg = a.topology.map(|t| {
@@ -453,7 +472,7 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
             "components": g.components,
         })
     });
-    let report = json!({
+    let mut report = json!({
         "input": name,
         "model": source.describe(),
         "seed": a.seed,
@@ -498,6 +517,10 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "candidate_workers": workers,
         "goldberg": goldberg,
     });
+    // Where the rest of the time went (beside json!'s literal, which is at its recursion limit).
+    for (key, seconds) in [("seconds_load", seconds_load), ("seconds_cloud", seconds_cloud), ("seconds_compare", seconds_compare)] {
+        report[key] = json!(seconds);
+    }
     if unit_mesh.n_faces() == 0 {
         eprintln!("warning: stage III assembled no face from {} vertices and {} centroids", p.vertices.len(), p.centroids.len());
     }

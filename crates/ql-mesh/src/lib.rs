@@ -67,6 +67,6 @@ pub use normalize::{LEVELS, Normalization, dequantize, dequantize_point, normali
 pub use polymesh::PolyMesh;
 pub use render::{Image, RenderConfig, render};
 pub use rng::Rng;
-pub use sample::{SampleConfig, SurfaceSamples, estimate_normals, farthest_point_sampling, sample_surface};
+pub use sample::{SampleConfig, SurfaceSamples, estimate_normals, estimate_normals_at, farthest_point_sampling, farthest_point_sampling_naive, sample_surface};
 pub use stats::{MeshStats, mesh_stats};
 pub use triangulate::{plane_basis, triangulate_mesh, triangulate_polygon};

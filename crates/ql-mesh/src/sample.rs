@@ -89,8 +89,14 @@ pub fn sample_surface(mesh: &PolyMesh, config: &SampleConfig) -> Result<SurfaceS
 }
 
 /// Farthest-point sampling: `k` indices into `points`, starting at `start`, each next point the
-/// one farthest (Euclidean) from all chosen so far; ties go to the lowest index. O(N·k).
+/// one farthest (Euclidean) from all chosen so far; ties go to the lowest index.
 /// Returns all indices (in FPS order) when `k ≥ points.len()`.
+///
+/// The points are kept in buckets of 64 nearby ones, and a new point updates only the buckets
+/// it can bring nearer to the chosen set (their box is nearer to it than their farthest point
+/// is to the set): the first points touch all of them, later ones a few, so thinning a million
+/// points to 2,048 does a small part of the naive `O(N·k)` updates. The result is
+/// [`farthest_point_sampling_naive`]'s, bit for bit.
 ///
 /// # Errors
 /// [`MeshError::InvalidParameter`] if `start` is out of range for a non-empty set.
@@ -104,6 +110,30 @@ pub fn sample_surface(mesh: &PolyMesh, config: &SampleConfig) -> Result<SurfaceS
 /// # Ok::<(), ql_mesh::MeshError>(())
 /// ```
 pub fn farthest_point_sampling(points: &[Point3<f64>], k: usize, start: usize) -> Result<Vec<usize>, MeshError> {
+    if points.is_empty() || k == 0 {
+        return Ok(Vec::new());
+    }
+    if start >= points.len() {
+        return Err(MeshError::invalid("start", format!("index {start} out of range for {} points", points.len())));
+    }
+    let k = k.min(points.len());
+    let mut buckets = FpsBuckets::new(points);
+    let mut chosen = Vec::with_capacity(k);
+    let mut current = start;
+    for _ in 0..k {
+        chosen.push(current);
+        current = buckets.add_center(&points[current]);
+    }
+    Ok(chosen)
+}
+
+/// [`farthest_point_sampling`] as its definition reads: every point's distance to the chosen
+/// set updated for every new point, `O(n·k)`. The reference the bucketed version is tested
+/// against; the same result, bit for bit, ties included.
+///
+/// # Errors
+/// As [`farthest_point_sampling`].
+pub fn farthest_point_sampling_naive(points: &[Point3<f64>], k: usize, start: usize) -> Result<Vec<usize>, MeshError> {
     if points.is_empty() || k == 0 {
         return Ok(Vec::new());
     }
@@ -132,6 +162,92 @@ pub fn farthest_point_sampling(points: &[Point3<f64>], k: usize, start: usize) -
     Ok(chosen)
 }
 
+/// Points per bucket of [`FpsBuckets`].
+const FPS_BUCKET: usize = 64;
+
+/// The points in buckets of nearby points (the leaves of a median split on the widest axis),
+/// each with its bounding box and the largest distance to the chosen set among its points. A
+/// new center updates only the buckets whose box is nearer to it than their largest distance:
+/// no other point can come closer to the set. Later centers touch few buckets.
+struct FpsBuckets {
+    /// The points in bucket order, with their index in the input and distance to the set.
+    points: Vec<Point3<f64>>,
+    index: Vec<usize>,
+    dist: Vec<f64>,
+    /// Each bucket: its range in `points`, box, and farthest point (distance, input index; the
+    /// lowest index among equals, as the naive scan keeps the first).
+    ranges: Vec<(usize, usize)>,
+    boxes: Vec<(Point3<f64>, Point3<f64>)>,
+    farthest: Vec<(f64, usize)>,
+}
+
+impl FpsBuckets {
+    fn new(points: &[Point3<f64>]) -> Self {
+        let n = points.len();
+        // The points with their indices, split in place (contiguous, for the cache).
+        let mut order: Vec<(Point3<f64>, usize)> = points.iter().copied().zip(0..).collect();
+        let mut ranges = Vec::with_capacity(points.len() / FPS_BUCKET + 1);
+        let mut stack = vec![(0, points.len())];
+        while let Some((lo, hi)) = stack.pop() {
+            let slice = &mut order[lo..hi];
+            if slice.len() <= FPS_BUCKET {
+                ranges.push((lo, hi));
+                continue;
+            }
+            let (min, max) = bounds(slice.iter().map(|(p, _)| p));
+            let axis = (max - min).imax();
+            let mid = slice.len() / 2;
+            // Ties broken by index, so the split does not depend on the sort's internals.
+            slice.select_nth_unstable_by(mid, |(p, i), (q, j)| p[axis].total_cmp(&q[axis]).then(i.cmp(j)));
+            stack.push((lo + mid, hi));
+            stack.push((lo, lo + mid));
+        }
+        let boxes = ranges.iter().map(|&(lo, hi)| bounds(order[lo..hi].iter().map(|(p, _)| p))).collect();
+        let farthest = ranges.iter().map(|&(lo, hi)| (f64::INFINITY, order[lo..hi].iter().map(|&(_, i)| i).min().expect("buckets are not empty"))).collect();
+        let (points, index) = order.into_iter().unzip();
+        FpsBuckets { points, index, dist: vec![f64::INFINITY; n], ranges, boxes, farthest }
+    }
+
+    /// Adds `c` to the chosen set and returns the input index of the point now farthest from
+    /// it (the lowest index among equals).
+    fn add_center(&mut self, c: &Point3<f64>) -> usize {
+        for (b, &(lo, hi)) in self.ranges.iter().enumerate() {
+            let (min, max) = &self.boxes[b];
+            // The box's nearest point to `c`, axis by axis: no point of the box is nearer, and
+            // rounding keeps that order (each difference and the sum are monotonic), so a
+            // bucket whose box is as far as its farthest point has nothing to update.
+            let gap = Vector3::from_fn(|a, _| if c[a] < min[a] { min[a] - c[a] } else if c[a] > max[a] { c[a] - max[a] } else { 0.0 });
+            if gap.norm_squared() >= self.farthest[b].0 {
+                continue;
+            }
+            let mut far = (f64::NEG_INFINITY, usize::MAX);
+            for j in lo..hi {
+                let d = (self.points[j] - c).norm_squared();
+                if d < self.dist[j] {
+                    self.dist[j] = d;
+                }
+                let (d, i) = (self.dist[j], self.index[j]);
+                if d > far.0 || (d == far.0 && i < far.1) {
+                    far = (d, i);
+                }
+            }
+            self.farthest[b] = far;
+        }
+        let mut best = (f64::NEG_INFINITY, usize::MAX);
+        for &(d, i) in &self.farthest {
+            if d > best.0 || (d == best.0 && i < best.1) {
+                best = (d, i);
+            }
+        }
+        best.1
+    }
+}
+
+/// The axis-aligned bounds of a non-empty set of points.
+fn bounds<'a>(points: impl Iterator<Item = &'a Point3<f64>>) -> (Point3<f64>, Point3<f64>) {
+    points.fold((Point3::from([f64::INFINITY; 3]), Point3::from([f64::NEG_INFINITY; 3])), |(lo, hi), p| (lo.inf(p), hi.sup(p)))
+}
+
 /// Unit normals of a point cloud by principal component analysis: at each point, the direction
 /// of least variance of its `k` nearest points (itself included), turned to point away from the
 /// cloud's centroid.
@@ -152,15 +268,28 @@ pub fn farthest_point_sampling(points: &[Point3<f64>], k: usize, start: usize) -
 /// # Ok::<(), ql_mesh::MeshError>(())
 /// ```
 pub fn estimate_normals(points: &[Point3<f64>], k: usize) -> Vec<Vector3<f64>> {
-    if points.is_empty() {
+    let all: Vec<usize> = (0..points.len()).collect();
+    estimate_normals_at(points, &all, k)
+}
+
+/// [`estimate_normals`] at some of the points only: the normal of each `points[i]`, `i` in
+/// `at`, from its neighbours in the whole cloud and turned away from the whole cloud's
+/// centroid, so the same vectors as `estimate_normals(points, k)` gives them. For a cloud that
+/// is thinned first (`quadlink generate` keeps 2,048 of a million points) this is the work of
+/// the kept points alone, and the tree.
+///
+/// # Panics
+/// If an index in `at` is out of range.
+pub fn estimate_normals_at(points: &[Point3<f64>], at: &[usize], k: usize) -> Vec<Vector3<f64>> {
+    if points.is_empty() || at.is_empty() {
         return Vec::new();
     }
     let centroid = points.iter().fold(Vector3::zeros(), |acc, p| acc + p.coords) / points.len() as f64;
     let tree = crate::kdtree::KdTree::build(points);
     let mut near = Vec::new();
-    points
-        .iter()
-        .map(|p| {
+    at.iter()
+        .map(|&i| {
+            let p = &points[i];
             tree.nearest_k(p, k.max(3), &mut near);
             let mean = near.iter().fold(Vector3::zeros(), |acc, &(i, _)| acc + points[i as usize].coords) / near.len().max(1) as f64;
             let mut cov = nalgebra::Matrix3::zeros();
@@ -214,6 +343,61 @@ mod tests {
         corners.sort();
         assert_eq!(corners, vec![(0, 0), (0, 9), (9, 0), (9, 9)]);
         assert!(farthest_point_sampling(&pts, 1, 100).is_err());
+    }
+
+    /// Clouds that exercise the buckets: random ones across bucket-size boundaries, a grid
+    /// with many equal distances, every point twice, one point many times, a line.
+    fn fps_clouds() -> Vec<Vec<Point3<f64>>> {
+        let mut rng = Rng::seed_from_u64(7);
+        let mut clouds: Vec<Vec<Point3<f64>>> = [1, 2, 63, 64, 65, 129, 1000, 5000]
+            .iter()
+            .map(|&n| (0..n).map(|_| Point3::new(rng.next_f64(), 3.0 * rng.next_f64(), 0.1 * rng.next_f64())).collect())
+            .collect();
+        clouds.push((0..1000).map(|i| Point3::new(f64::from(i % 10), f64::from(i / 10 % 10), f64::from(i / 100))).collect());
+        let twice: Vec<_> = clouds[6].iter().chain(&clouds[6]).copied().collect();
+        clouds.push(twice);
+        clouds.push(vec![Point3::new(1.0, 2.0, 3.0); 300]);
+        clouds.push((0..700).map(|i| Point3::new(f64::from(i) * 0.5, 0.0, 0.0)).collect());
+        clouds
+    }
+
+    #[test]
+    fn bucketed_fps_is_the_naive_one() {
+        for (c, cloud) in fps_clouds().iter().enumerate() {
+            for k in [1, 2, 17, 500, cloud.len(), cloud.len() + 3] {
+                for start in [0, cloud.len() / 2, cloud.len() - 1] {
+                    let fast = farthest_point_sampling(cloud, k, start).unwrap();
+                    assert_eq!(fast, farthest_point_sampling_naive(cloud, k, start).unwrap(), "cloud {c} ({} points), k {k}, start {start}", cloud.len());
+                    assert_eq!(fast.len(), k.min(cloud.len()));
+                }
+            }
+        }
+        assert!(farthest_point_sampling_naive(&[Point3::origin()], 1, 1).is_err());
+    }
+
+    proptest::proptest! {
+        /// Small integer coordinates: many ties, which both break towards the lowest index.
+        #[test]
+        fn bucketed_fps_matches_the_naive_one_on_coarse_clouds(
+            coords in proptest::collection::vec((0u8..6, 0u8..6, 0u8..3), 1..400),
+            k in 1usize..200,
+            start in 0usize..400,
+        ) {
+            let cloud: Vec<_> = coords.iter().map(|&(x, y, z)| Point3::new(f64::from(x), f64::from(y), f64::from(z))).collect();
+            let start = start % cloud.len();
+            proptest::prop_assert_eq!(farthest_point_sampling(&cloud, k, start).unwrap(), farthest_point_sampling_naive(&cloud, k, start).unwrap());
+        }
+    }
+
+    #[test]
+    fn normals_at_some_points_are_those_of_the_whole_cloud() {
+        let b = box_mesh(&BoxParams { size: [2.0, 1.0, 3.0], segments: [2, 2, 2] }).unwrap();
+        let s = sample_surface(&b, &SampleConfig { n_points: 3000, seed: 2 }).unwrap();
+        let all = estimate_normals(&s.points, 16);
+        let at = farthest_point_sampling(&s.points, 200, 0).unwrap();
+        let some = estimate_normals_at(&s.points, &at, 16);
+        assert_eq!(some, at.iter().map(|&i| all[i]).collect::<Vec<_>>());
+        assert!(estimate_normals_at(&s.points, &[], 16).is_empty());
     }
 
     #[test]
