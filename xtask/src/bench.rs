@@ -15,10 +15,16 @@ pub(crate) fn target_dir() -> PathBuf {
     std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root().join("target"), PathBuf::from)
 }
 
-/// Builds the release `quadlink` and returns its path.
+/// Builds the release `quadlink` without the learned stages (no burn) and returns its path.
 pub(crate) fn build_quadlink() -> Result<PathBuf> {
+    build_release_quadlink(&["--no-default-features"])
+}
+
+/// Builds the release `quadlink` with `features` (cargo's feature arguments) and returns its
+/// path.
+pub(crate) fn build_release_quadlink(features: &[&str]) -> Result<PathBuf> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let status = Command::new(cargo).args(["build", "--release", "-p", "ql-cli", "--no-default-features", "--bin", "quadlink"]).current_dir(root()).status()?;
+    let status = Command::new(cargo).args(["build", "--release", "-p", "ql-cli", "--bin", "quadlink"]).args(features).current_dir(root()).status()?;
     ensure!(status.success(), "cargo build --release -p ql-cli failed");
     Ok(target_dir().join("release").join("quadlink"))
 }

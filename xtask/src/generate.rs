@@ -6,13 +6,12 @@
 //! `seconds_*` figures of the median run), into `docs/BENCHMARKS.md`.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::Instant;
 
-use anyhow::{Context, Result, ensure};
+use anyhow::{Context, Result};
 use ql_mesh::{PolyMesh, read_mesh, write_mesh};
 
-use crate::bench::{TimedRuns, machine, quadlink, root, target_dir, update_section};
+use crate::bench::{TimedRuns, build_release_quadlink, machine, quadlink, target_dir, update_section};
 
 pub(crate) const USAGE: &str = "usage: cargo xtask bench generate [--runs N] [--quadlink BIN] [--no-docs]";
 
@@ -27,7 +26,8 @@ pub fn run(args: &[&str]) -> Result<()> {
     let build = if bin.is_some() { "the binary given with `--quadlink`" } else { "release build" };
     let bin = match bin {
         Some(b) => b,
-        None => build_quadlink_with_model()?,
+        // The default features: the learned stages, and so the compiled-in model.
+        None => build_release_quadlink(&[])?,
     };
     let dir = target_dir().join("xtask-bench").join("generate");
     std::fs::create_dir_all(&dir)?;
@@ -71,14 +71,6 @@ pub fn run(args: &[&str]) -> Result<()> {
         machine()
     ));
     if docs { update_section("generate", &table) } else { Ok(()) }
-}
-
-/// Builds the release `quadlink` with the learned stages (and so the compiled-in model).
-fn build_quadlink_with_model() -> Result<PathBuf> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let status = Command::new(cargo).args(["build", "--release", "-p", "ql-cli", "--bin", "quadlink"]).current_dir(root()).status()?;
-    ensure!(status.success(), "cargo build --release -p ql-cli failed");
-    Ok(target_dir().join("release").join("quadlink"))
 }
 
 fn path(p: &Path) -> Result<&str> {

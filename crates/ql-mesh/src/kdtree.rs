@@ -65,12 +65,18 @@ fn dist2(a: &[f64; 3], b: &[f64; 3]) -> f64 {
 impl KdTree {
     /// Builds the tree. O(N log N).
     pub fn build(points: &[Point3<f64>]) -> Self {
+        Self::with_leaf_size(points, LEAF_SIZE)
+    }
+
+    /// Builds the tree with leaves of at most `leaf_size` points (at least 1).
+    pub(crate) fn with_leaf_size(points: &[Point3<f64>], leaf_size: usize) -> Self {
+        let leaf_size = leaf_size.max(1);
         let mut items: Vec<([f64; 3], u32)> = points
             .iter()
             .enumerate()
             .map(|(i, p)| ([p.x, p.y, p.z], i as u32))
             .collect();
-        let mut nodes = Vec::with_capacity(2 * points.len() / LEAF_SIZE + 2);
+        let mut nodes = Vec::with_capacity(2 * points.len() / leaf_size + 2);
         nodes.push(Node {
             lo: [0.0; 3],
             hi: [0.0; 3],
@@ -78,7 +84,7 @@ impl KdTree {
             end: 0,
         });
         if !items.is_empty() {
-            build_node(&mut items, 0, 0, &mut nodes);
+            build_node(&mut items, 0, 0, leaf_size, &mut nodes);
         }
         let (points, index) = items.into_iter().unzip();
         Self {
@@ -86,6 +92,16 @@ impl KdTree {
             index,
             nodes,
         }
+    }
+
+    /// The points in tree order, each with the caller's index.
+    pub(crate) fn ordered(&self) -> impl Iterator<Item = (Point3<f64>, usize)> + '_ {
+        self.points.iter().zip(&self.index).map(|(p, &i)| (Point3::from(*p), i as usize))
+    }
+
+    /// The leaves: each one's range in tree order and its bounding box.
+    pub(crate) fn leaves(&self) -> impl Iterator<Item = ((usize, usize), Point3<f64>, Point3<f64>)> + '_ {
+        self.nodes.iter().filter(|n| n.end != u32::MAX && !self.points.is_empty()).map(|n| ((n.start as usize, n.end as usize), Point3::from(n.lo), Point3::from(n.hi)))
     }
 
     /// Number of points.
@@ -210,7 +226,7 @@ impl KdTree {
 }
 
 /// Fills node `n` with the points `items` (which start at `offset` in the final order).
-fn build_node(items: &mut [([f64; 3], u32)], offset: usize, n: usize, nodes: &mut Vec<Node>) {
+fn build_node(items: &mut [([f64; 3], u32)], offset: usize, n: usize, leaf_size: usize, nodes: &mut Vec<Node>) {
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
     for (p, _) in items.iter() {
@@ -219,7 +235,7 @@ fn build_node(items: &mut [([f64; 3], u32)], offset: usize, n: usize, nodes: &mu
             hi[k] = hi[k].max(p[k]);
         }
     }
-    if items.len() <= LEAF_SIZE {
+    if items.len() <= leaf_size {
         nodes[n] = Node {
             lo,
             hi,
@@ -257,8 +273,8 @@ fn build_node(items: &mut [([f64; 3], u32)], offset: usize, n: usize, nodes: &mu
         end: u32::MAX,
     };
     let (a, b) = items.split_at_mut(mid);
-    build_node(a, offset, left, nodes);
-    build_node(b, offset + mid, left + 1, nodes);
+    build_node(a, offset, left, leaf_size, nodes);
+    build_node(b, offset + mid, left + 1, leaf_size, nodes);
 }
 
 #[cfg(test)]

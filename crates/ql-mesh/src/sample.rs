@@ -110,13 +110,7 @@ pub fn sample_surface(mesh: &PolyMesh, config: &SampleConfig) -> Result<SurfaceS
 /// # Ok::<(), ql_mesh::MeshError>(())
 /// ```
 pub fn farthest_point_sampling(points: &[Point3<f64>], k: usize, start: usize) -> Result<Vec<usize>, MeshError> {
-    if points.is_empty() || k == 0 {
-        return Ok(Vec::new());
-    }
-    if start >= points.len() {
-        return Err(MeshError::invalid("start", format!("index {start} out of range for {} points", points.len())));
-    }
-    let k = k.min(points.len());
+    let Some(k) = fps_count(points, k, start)? else { return Ok(Vec::new()) };
     let mut buckets = FpsBuckets::new(points);
     let mut chosen = Vec::with_capacity(k);
     let mut current = start;
@@ -134,13 +128,7 @@ pub fn farthest_point_sampling(points: &[Point3<f64>], k: usize, start: usize) -
 /// # Errors
 /// As [`farthest_point_sampling`].
 pub fn farthest_point_sampling_naive(points: &[Point3<f64>], k: usize, start: usize) -> Result<Vec<usize>, MeshError> {
-    if points.is_empty() || k == 0 {
-        return Ok(Vec::new());
-    }
-    if start >= points.len() {
-        return Err(MeshError::invalid("start", format!("index {start} out of range for {} points", points.len())));
-    }
-    let k = k.min(points.len());
+    let Some(k) = fps_count(points, k, start)? else { return Ok(Vec::new()) };
     let mut chosen = Vec::with_capacity(k);
     let mut dist = vec![f64::INFINITY; points.len()];
     let mut current = start;
@@ -162,10 +150,22 @@ pub fn farthest_point_sampling_naive(points: &[Point3<f64>], k: usize, start: us
     Ok(chosen)
 }
 
+/// How many points farthest-point sampling returns (`None`: none), or the error for a `start`
+/// out of range.
+fn fps_count(points: &[Point3<f64>], k: usize, start: usize) -> Result<Option<usize>, MeshError> {
+    if points.is_empty() || k == 0 {
+        return Ok(None);
+    }
+    if start >= points.len() {
+        return Err(MeshError::invalid("start", format!("index {start} out of range for {} points", points.len())));
+    }
+    Ok(Some(k.min(points.len())))
+}
+
 /// Points per bucket of [`FpsBuckets`].
 const FPS_BUCKET: usize = 64;
 
-/// The points in buckets of nearby points (the leaves of a median split on the widest axis),
+/// The points in buckets of nearby points (the leaves of a [`KdTree`](crate::kdtree::KdTree)),
 /// each with its bounding box and the largest distance to the chosen set among its points. A
 /// new center updates only the buckets whose box is nearer to it than their largest distance:
 /// no other point can come closer to the set. Later centers touch few buckets.
@@ -183,29 +183,17 @@ struct FpsBuckets {
 
 impl FpsBuckets {
     fn new(points: &[Point3<f64>]) -> Self {
-        let n = points.len();
-        // The points with their indices, split in place (contiguous, for the cache).
-        let mut order: Vec<(Point3<f64>, usize)> = points.iter().copied().zip(0..).collect();
-        let mut ranges = Vec::with_capacity(points.len() / FPS_BUCKET + 1);
-        let mut stack = vec![(0, points.len())];
-        while let Some((lo, hi)) = stack.pop() {
-            let slice = &mut order[lo..hi];
-            if slice.len() <= FPS_BUCKET {
-                ranges.push((lo, hi));
-                continue;
-            }
-            let (min, max) = bounds(slice.iter().map(|(p, _)| p));
-            let axis = (max - min).imax();
-            let mid = slice.len() / 2;
-            // Ties broken by index, so the split does not depend on the sort's internals.
-            slice.select_nth_unstable_by(mid, |(p, i), (q, j)| p[axis].total_cmp(&q[axis]).then(i.cmp(j)));
-            stack.push((lo + mid, hi));
-            stack.push((lo, lo + mid));
+        // The k-d tree's leaves, built with buckets' size, are the buckets; its points are
+        // stored in leaf order.
+        let tree = crate::kdtree::KdTree::with_leaf_size(points, FPS_BUCKET);
+        let (points, index): (Vec<_>, Vec<_>) = tree.ordered().unzip();
+        let (mut ranges, mut boxes, mut farthest) = (Vec::new(), Vec::new(), Vec::new());
+        for ((lo, hi), min, max) in tree.leaves() {
+            ranges.push((lo, hi));
+            boxes.push((min, max));
+            farthest.push((f64::INFINITY, index[lo..hi].iter().copied().min().expect("leaves are not empty")));
         }
-        let boxes = ranges.iter().map(|&(lo, hi)| bounds(order[lo..hi].iter().map(|(p, _)| p))).collect();
-        let farthest = ranges.iter().map(|&(lo, hi)| (f64::INFINITY, order[lo..hi].iter().map(|&(_, i)| i).min().expect("buckets are not empty"))).collect();
-        let (points, index) = order.into_iter().unzip();
-        FpsBuckets { points, index, dist: vec![f64::INFINITY; n], ranges, boxes, farthest }
+        FpsBuckets { dist: vec![f64::INFINITY; points.len()], points, index, ranges, boxes, farthest }
     }
 
     /// Adds `c` to the chosen set and returns the input index of the point now farthest from
@@ -241,11 +229,6 @@ impl FpsBuckets {
         }
         best.1
     }
-}
-
-/// The axis-aligned bounds of a non-empty set of points.
-fn bounds<'a>(points: impl Iterator<Item = &'a Point3<f64>>) -> (Point3<f64>, Point3<f64>) {
-    points.fold((Point3::from([f64::INFINITY; 3]), Point3::from([f64::NEG_INFINITY; 3])), |(lo, hi), p| (lo.inf(p), hi.sup(p)))
 }
 
 /// Unit normals of a point cloud by principal component analysis: at each point, the direction
