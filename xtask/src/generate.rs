@@ -34,7 +34,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let cases = cases(&bin, &dir)?;
 
     let mut table = String::from(
-        "| input | runs | min (s) | median (s) | max (s) | reading | model | point cloud | stages I–III (64 candidates) | comparing | rest |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| input | runs | min (s) | median (s) | max (s) | reading | model | point cloud | encoders | stages I–III (64 candidates) | comparing | rest |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for case in &cases {
         let (out, report) = (dir.join("out.obj"), dir.join("report.json"));
@@ -51,10 +51,14 @@ pub fn run(args: &[&str]) -> Result<()> {
         let (wall, r) = &timed[timed.len() / 2];
         let part = |key: &str| r[key].as_f64().with_context(|| format!("no `{key}` in quadlink generate's report {}", report.display()));
         let parts = [part("seconds_read")?, part("seconds_load")?, part("seconds_cloud")?, part("seconds_candidates")?, part("seconds_compare")?];
-        let rest = wall - parts.iter().sum::<f64>();
+        // Reports from before the encoders ran once for all candidates have no `seconds_encode`
+        // (their encoders are in the candidates' time).
+        let encode = r["seconds_encode"].as_f64();
+        let rest = wall - parts.iter().sum::<f64>() - encode.unwrap_or(0.0);
         let compare = if r["cd"].is_null() { "–".to_string() } else { format!("{:.3}", parts[4]) };
+        let encode = encode.map_or("–".to_string(), |s| format!("{s:.3}"));
         let row = format!(
-            "| {} | {runs} | {:.3} | {wall:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {compare} | {rest:.3} |\n",
+            "| {} | {runs} | {:.3} | {wall:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {encode} | {:.3} | {compare} | {rest:.3} |\n",
             case.label,
             timed[0].0,
             timed[timed.len() - 1].0,
@@ -67,7 +71,7 @@ pub fn run(args: &[&str]) -> Result<()> {
         table.push_str(&row);
     }
     table.push_str(&format!(
-        "\nCommand: `cargo xtask bench generate --runs {runs}` ({build}; wall time of the whole `quadlink generate INPUT -o OUT.obj --json REPORT` process with the compiled-in model and its `decoding.json`: 64 candidates, two at a time; the other columns are the median run's `seconds_*` figures: reading the file, loading the model, normalising and sampling the mesh or estimating normals and thinning the cloud to 2,048 points, the candidates' stages I–III, the CD/HD against a mesh input, and the rest: starting, choosing, writing). Machine: {}.\n",
+        "\nCommand: `cargo xtask bench generate --runs {runs}` ({build}; wall time of the whole `quadlink generate INPUT -o OUT.obj --json REPORT` process with the compiled-in model and its `decoding.json`: 64 candidates, two at a time; the other columns are the median run's `seconds_*` figures: reading the file, loading the model, normalising and sampling the mesh or estimating normals and thinning the cloud to 2,048 points, both stages' encoders (once, shared by the candidates), the candidates' stages I–III, the CD/HD against a mesh input, and the rest: starting, choosing, writing). Machine: {}.\n",
         machine()
     ));
     if docs { update_section("generate", &table) } else { Ok(()) }

@@ -336,6 +336,7 @@ pub fn print_report(r: &serde_json::Value) {
         ("reading", "seconds_read"),
         ("model", "seconds_load"),
         ("point cloud", "seconds_cloud"),
+        ("encoders", "seconds_encode"),
         ("stage I", "seconds_stage_1"),
         ("stage II", "seconds_stage_2"),
         ("stage III", "seconds_stage_3"),
@@ -394,11 +395,16 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         ..AssemblyConfig::default()
     };
     let seeds = candidate_seeds(a.seed, d.candidates);
+    // Both encoders depend on the cloud alone: they run once, and every candidate draws from
+    // what they made.
+    let bar = spinner("encoding the point cloud")?;
+    let encoded = model.prepare(&cloud, a.topology.map(|t| t as f32 / T_MAX))?;
+    bar.finish_and_clear();
     // Stages I–III of one candidate; it depends on nothing but its seed.
     let run = |seed: u64, decode_threads: usize| -> Result<Candidate> {
         let sampler = SamplerConfig::new().with_seed(seed).with_temperature(d.temperature).with_top_k(a.top_k).with_top_p(a.top_p).with_threads(decode_threads)
             .with_surface_radius((d.surface_radius > 0).then_some(d.surface_radius));
-        let prediction = model.predict(&cloud, a.topology.map(|t| t as f32 / T_MAX), &sampler)?;
+        let prediction = model.predict_from(&encoded, &sampler)?;
         let start = Instant::now();
         let p = &prediction;
         let retrieval = Retrieval::Embeddings { vertices: &p.vertex_embeddings, centroids: &p.centroid_embeddings, dim: p.dim };
@@ -518,7 +524,8 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
         "goldberg": goldberg,
     });
     // Where the rest of the time went (beside json!'s literal, which is at its recursion limit).
-    for (key, seconds) in [("seconds_load", seconds_load), ("seconds_cloud", seconds_cloud), ("seconds_compare", seconds_compare)] {
+    let seconds_encode = encoded.seconds().iter().sum::<f64>();
+    for (key, seconds) in [("seconds_load", seconds_load), ("seconds_cloud", seconds_cloud), ("seconds_encode", seconds_encode), ("seconds_compare", seconds_compare)] {
         report[key] = json!(seconds);
     }
     if unit_mesh.n_faces() == 0 {

@@ -68,14 +68,14 @@ fn generate_regenerates_a_memorised_mesh_in_the_input_frame() {
     assert!(r["cd"].as_f64().unwrap() < 0.01 && r["hd"].as_f64().unwrap() < 0.05, "{r}");
     // Where the time went: each part of the run, none negative, the comparison with the input
     // included (it was a mesh).
-    let parts = ["seconds_read", "seconds_load", "seconds_cloud", "seconds_stage_1", "seconds_stage_2", "seconds_stage_3", "seconds_candidates", "seconds_compare"];
+    let parts = ["seconds_read", "seconds_load", "seconds_cloud", "seconds_encode", "seconds_stage_1", "seconds_stage_2", "seconds_stage_3", "seconds_candidates", "seconds_compare"];
     for key in parts {
         assert!(r[key].as_f64().is_some_and(|t| t >= 0.0), "{key} in {r}");
     }
     assert!(r["seconds_compare"].as_f64().unwrap() > 0.0, "{r}");
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(stdout.contains("QR 1.0000"), "{stdout}");
-    assert!(stdout.contains("seconds: reading ") && stdout.contains(", comparing "), "{stdout}");
+    assert!(stdout.contains("seconds: reading ") && stdout.contains(", encoders ") && stdout.contains(", comparing "), "{stdout}");
     let mesh = ql_mesh::read_mesh(&out).unwrap();
     let (lo, hi) = mesh.bounding_box().unwrap();
     let (ilo, ihi) = input.bounding_box().unwrap();

@@ -316,6 +316,14 @@ pub struct HostHourglass {
     weights: Arc<Weights>,
 }
 
+/// A decoder context's keys and values on the host ([`HostHourglass::read_context`]), per
+/// block of each level, for the decoder that read it.
+#[derive(Clone, Debug)]
+pub struct HostContext {
+    levels: [Vec<Option<HeadCache>>; 3],
+    weights: Arc<Weights>,
+}
+
 /// What every thread of a sequence keeps whole: the residual streams and a step's input and
 /// output vectors.
 #[derive(Clone, Debug)]
@@ -459,8 +467,17 @@ impl HostHourglass {
     /// As [`HostHourglass::start`], and [`ModelError::Thread`] if the helper thread cannot be
     /// started.
     pub fn start_threads(&self, context: &DecoderContext, threads: usize) -> Result<HostState, ModelError> {
+        self.start_from(&self.read_context(context)?, threads)
+    }
+
+    /// `context`'s keys and values read to the host once, for any number of sequences
+    /// ([`HostHourglass::start_from`]): the draws of one point cloud share them.
+    ///
+    /// # Errors
+    /// As [`HostHourglass::start`].
+    pub fn read_context(&self, context: &DecoderContext) -> Result<HostContext, ModelError> {
         let w = &*self.weights;
-        let (h, dh, d) = (w.n_heads, w.head_dim(), w.width);
+        let (h, dh) = (w.n_heads, w.head_dim());
         let read = |blocks: &[Option<(burn::tensor::Tensor<4>, burn::tensor::Tensor<4>)>], n: usize| -> Result<Vec<Option<HeadCache>>, ModelError> {
             if blocks.len() != n {
                 return Err(ModelError::Config(format!("a context for {} blocks given to a level of {n}", blocks.len())));
@@ -483,7 +500,23 @@ impl HostHourglass {
                 })
                 .collect()
         };
-        let context = [read(&context.pre, w.pre.len())?, read(&context.short, w.short.len())?, read(&context.post, w.post.len())?];
+        let levels = [read(&context.pre, w.pre.len())?, read(&context.short, w.short.len())?, read(&context.post, w.post.len())?];
+        Ok(HostContext { levels, weights: Arc::clone(&self.weights) })
+    }
+
+    /// [`HostHourglass::start_threads`] from a context already on the host: the same state,
+    /// without reading the context again.
+    ///
+    /// # Errors
+    /// [`ModelError::Config`] for a context read by another decoder; [`ModelError::Thread`] as
+    /// [`HostHourglass::start_threads`].
+    pub fn start_from(&self, context: &HostContext, threads: usize) -> Result<HostState, ModelError> {
+        if !Arc::ptr_eq(&context.weights, &self.weights) {
+            return Err(ModelError::Config("a host context read by another decoder".into()));
+        }
+        let w = &*self.weights;
+        let (h, dh, d) = (w.n_heads, w.head_dim(), w.width);
+        let context = &context.levels;
         let levels = [&w.pre, &w.short, &w.post];
         let max = w.max_tokens;
         let n_context = context.iter().flatten().flatten().map(|c| c.len).max().unwrap_or(0);

@@ -15,7 +15,8 @@
 //! - [`AnchorTrainer`] and [`LinkTrainer`] train and checkpoint them; [`generate`] samples,
 //!   by default through [`HostHourglass`], the decoding step as plain loops on the host.
 //! - [`QuadLinkModel`] loads both stages from one folder and predicts anchors and their link
-//!   embeddings for a point cloud ([`pipeline`]), the input of Stage III.
+//!   embeddings for a point cloud ([`pipeline`]), the input of Stage III; many draws from one
+//!   cloud share one run of the encoders ([`QuadLinkModel::prepare`]).
 //! - The library takes a [`Device`](burn::tensor::Device); [`Backend`] maps a name (`flex`,
 //!   `ndarray`, `wgpu`: cargo features of this crate) to one.
 //!
@@ -57,11 +58,11 @@ pub use backend::Backend;
 pub use encoder::{PointEncoder, PointEncoderConfig, QueryMode};
 pub use error::ModelError;
 pub use hourglass::{Hourglass, HourglassConfig};
-pub use host::{HostHourglass, HostState};
-pub use link::{LinkModel, LinkModelConfig};
-pub use pipeline::{Prediction, QuadLinkModel};
+pub use host::{HostContext, HostHourglass, HostState};
+pub use link::{LinkContext, LinkModel, LinkModelConfig};
+pub use pipeline::{CloudContext, Prediction, QuadLinkModel};
 pub use preset::Preset;
-pub use sample::{DecodePath, Generated, SamplerConfig, generate};
+pub use sample::{AnchorContext, DecodePath, Generated, SamplerConfig, generate, generate_from};
 pub use schedule::LrSchedule;
 pub use train::{AnchorTrainer, LinkTrainer, Progress, TrainConfig, export_model, load_anchor_model, load_anchor_model_from, load_link_model, load_link_model_from};
 pub use triplet::TripletSchedule;

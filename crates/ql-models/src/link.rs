@@ -113,18 +113,41 @@ impl LinkModel {
 
     /// Unit embeddings `[batch, anchors, d_embed]` of anchors at `positions` (`[batch, anchors,
     /// 3]`) of the given `kinds` ([`VERTEX`] or [`CENTROID`], `[batch, anchors]`), for the
-    /// shape sampled as `points` (`[batch, n, 6]`).
+    /// shape sampled as `points` (`[batch, n, 6]`): [`LinkModel::context`], then
+    /// [`LinkModel::embed`].
     pub fn forward(&self, points: Tensor<3>, positions: Tensor<3>, kinds: Tensor<2, Int>) -> Tensor<3> {
+        self.embed(&self.context(points), positions, kinds)
+    }
+
+    /// What the anchor blocks cross-attend to for the shape sampled as `points` (`[batch, n,
+    /// 6]`): the encoder's latents, projected to each block's keys and values. It depends on
+    /// the cloud alone, so every anchor set drawn for one cloud can share it.
+    pub fn context(&self, points: Tensor<3>) -> LinkContext {
         let latents = self.encoder.forward(points, None);
+        LinkContext { blocks: self.blocks.iter().map(|b| b.context(&latents)).collect() }
+    }
+
+    /// [`LinkModel::forward`] for a cloud already encoded by [`LinkModel::context`].
+    ///
+    /// # Panics
+    /// If `context` is another model's (a different number of blocks).
+    pub fn embed(&self, context: &LinkContext, positions: Tensor<3>, kinds: Tensor<2, Int>) -> Tensor<3> {
+        assert_eq!(context.blocks.len(), self.blocks.len(), "a link context of another model");
         let mut x = linear(&self.input, fourier_features(positions, self.n_freqs)) + self.kind.forward(kinds);
-        for block in &self.blocks {
-            let context = block.context(&latents);
+        for (block, context) in self.blocks.iter().zip(&context.blocks) {
             x = block.forward(x, context.as_ref(), None, false);
         }
         let e = self.output.forward(layer_norm(&self.norm, x));
         let norm = e.clone().powf_scalar(2.0).sum_dim(2).sqrt().clamp_min(1e-12);
         e / norm
     }
+}
+
+/// A point cloud encoded for [`LinkModel::embed`]: each anchor block's keys and values of the
+/// encoder's latents.
+#[derive(Clone, Debug)]
+pub struct LinkContext {
+    blocks: Vec<Option<(Tensor<4>, Tensor<4>)>>,
 }
 
 #[cfg(test)]

@@ -13,8 +13,9 @@ use ql_mesh::{LEVELS, dequantize_point, nalgebra::Point3};
 use ql_token::Vocab;
 
 use crate::checkpoint::{CheckpointFiles, CheckpointMeta};
-use crate::link::{CENTROID, VERTEX};
-use crate::{AnchorModel, AnchorModelConfig, Generated, LinkModel, LinkModelConfig, ModelError, SamplerConfig, generate};
+use crate::link::{CENTROID, LinkContext, VERTEX};
+use crate::sample::{AnchorContext, generate_from};
+use crate::{AnchorModel, AnchorModelConfig, Generated, LinkModel, LinkModelConfig, ModelError, SamplerConfig};
 use crate::train::{load_anchor_model_from, load_link_model_from};
 
 /// A trained QuadLink model: Stage I and Stage II, loaded from one folder.
@@ -84,22 +85,52 @@ impl QuadLinkModel {
     }
 
     /// Stage I then Stage II for `points` (`[n, 6]` row-major: normalised position, unit
-    /// normal); `topology` is `T / T_max` for a topology-conditioned model.
+    /// normal); `topology` is `T / T_max` for a topology-conditioned model:
+    /// [`QuadLinkModel::prepare`], then [`QuadLinkModel::predict_from`].
     ///
     /// # Errors
-    /// [`ModelError::Example`] for an empty or ragged cloud; what [`generate`] reports.
+    /// [`ModelError::Example`] for an empty or ragged cloud; what [`generate`](crate::generate)
+    /// reports.
     pub fn predict(&self, points: &[f32], topology: Option<f32>, sampler: &SamplerConfig) -> Result<Prediction, ModelError> {
-        if points.is_empty() || points.len() % 6 != 0 {
-            return Err(ModelError::Example { name: "point cloud".into(), message: format!("{} floats are not rows of 6", points.len()) });
-        }
+        let cloud = self.prepare(points, topology)?;
+        let mut p = self.predict_from(&cloud, sampler)?;
+        p.seconds[0] += cloud.seconds[0];
+        p.seconds[1] += cloud.seconds[1];
+        Ok(p)
+    }
+
+    /// Both encoders' work on `points` (as [`QuadLinkModel::predict`] takes them), which
+    /// depends on the cloud alone: every draw from it ([`QuadLinkModel::predict_from`]) shares
+    /// it, as the candidates of `quadlink generate` do.
+    ///
+    /// # Errors
+    /// [`ModelError::Example`] for an empty or ragged cloud; [`ModelError::Config`] for a
+    /// topology this model does not take (see [`AnchorContext::new`]).
+    pub fn prepare(&self, points: &[f32], topology: Option<f32>) -> Result<CloudContext, ModelError> {
         let start = Instant::now();
-        let generated = generate(&self.anchors, points, topology, self.vocab, sampler, &self.device)?;
+        let anchors = AnchorContext::new(&self.anchors, points, topology, &self.device)?;
+        let stage_1 = start.elapsed().as_secs_f64();
+        let start = Instant::now();
+        let n = points.len() / 6;
+        let links = self.links.context(Tensor::<3>::from_data(TensorData::new(points.to_vec(), [1, n, 6]), &self.device));
+        Ok(CloudContext { anchors, links, seconds: [stage_1, start.elapsed().as_secs_f64()] })
+    }
+
+    /// Stage I then Stage II from a cloud this model has [prepared](QuadLinkModel::prepare):
+    /// the same prediction as [`QuadLinkModel::predict`] on that cloud. Its `seconds` leave
+    /// out the encoders ([`CloudContext::seconds`]).
+    ///
+    /// # Errors
+    /// What [`generate_from`] reports.
+    pub fn predict_from(&self, cloud: &CloudContext, sampler: &SamplerConfig) -> Result<Prediction, ModelError> {
+        let start = Instant::now();
+        let generated = generate_from(&self.anchors, &cloud.anchors, self.vocab, sampler, &self.device)?;
         let stage_1 = start.elapsed().as_secs_f64();
         let start = Instant::now();
         let to_point = |q: &ql_token::QPoint| dequantize_point([u32::from(q.x), u32::from(q.y), u32::from(q.z)], LEVELS);
         let vertices: Vec<Point3<f64>> = generated.anchors.vertices.iter().map(to_point).collect();
         let centroids: Vec<Point3<f64>> = generated.anchors.centroids.iter().map(to_point).collect();
-        let (vertex_embeddings, centroid_embeddings) = self.embed(points, &vertices, &centroids);
+        let (vertex_embeddings, centroid_embeddings) = embed_in(&self.links, &cloud.links, &self.device, &vertices, &centroids);
         let dim = self.links.embed_dim();
         Ok(Prediction { generated, vertices, centroids, vertex_embeddings, centroid_embeddings, dim, seconds: [stage_1, start.elapsed().as_secs_f64()] })
     }
@@ -110,20 +141,44 @@ impl QuadLinkModel {
     }
 }
 
+/// A point cloud encoded by both stages of one [`QuadLinkModel`] ([`QuadLinkModel::prepare`]).
+#[derive(Debug)]
+pub struct CloudContext {
+    anchors: AnchorContext,
+    links: LinkContext,
+    seconds: [f64; 2],
+}
+
+impl CloudContext {
+    /// Wall seconds of Stage I's encoder (with the decoder's context) and Stage II's.
+    pub fn seconds(&self) -> [f64; 2] {
+        self.seconds
+    }
+}
+
 /// Stage II alone: unit link embeddings (`links.embed_dim()` floats per row) of `vertices` and
 /// `centroids` for the shape sampled as `points` (`[n, 6]`, normalised), e.g. a mesh's own
 /// anchors for the paper's retrieval ablation. Empty without anchors or points.
 pub fn embed_anchors(links: &LinkModel, device: &Device, points: &[f32], vertices: &[Point3<f64>], centroids: &[Point3<f64>]) -> (Vec<f32>, Vec<f32>) {
+    if vertices.len() + centroids.len() == 0 || points.len() < 6 {
+        return (Vec::new(), Vec::new());
+    }
+    let n = points.len() / 6;
+    let context = links.context(Tensor::<3>::from_data(TensorData::new(points[..6 * n].to_vec(), [1, n, 6]), device));
+    embed_in(links, &context, device, vertices, centroids)
+}
+
+/// [`embed_anchors`] for a cloud already encoded ([`LinkModel::context`]).
+fn embed_in(links: &LinkModel, context: &LinkContext, device: &Device, vertices: &[Point3<f64>], centroids: &[Point3<f64>]) -> (Vec<f32>, Vec<f32>) {
     let dim = links.embed_dim();
     let a = vertices.len() + centroids.len();
-    if a == 0 || points.len() < 6 {
+    if a == 0 {
         return (Vec::new(), Vec::new());
     }
     let positions: Vec<f32> = vertices.iter().chain(centroids).flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
     let kinds: Vec<i64> = std::iter::repeat_n(VERTEX, vertices.len()).chain(std::iter::repeat_n(CENTROID, centroids.len())).collect();
-    let n = points.len() / 6;
-    let e = links.forward(
-        Tensor::<3>::from_data(TensorData::new(points[..6 * n].to_vec(), [1, n, 6]), device),
+    let e = links.embed(
+        context,
         Tensor::<3>::from_data(TensorData::new(positions, [1, a, 3]), device),
         Tensor::<2, Int>::from_data(TensorData::new(kinds, [1, a]), device),
     );

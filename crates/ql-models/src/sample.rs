@@ -24,7 +24,8 @@ use ql_mesh::Rng;
 use ql_token::{Anchors, Grammar, Guided, SurfaceGuide, Vocab, decode};
 
 use crate::data::unframe;
-use crate::hourglass::DecodeState;
+use crate::host::HostContext;
+use crate::hourglass::{DecodeState, DecoderContext};
 use crate::{AnchorModel, HostHourglass, HostState, ModelError};
 
 /// How [`generate`] computes each step's logits.
@@ -137,8 +138,8 @@ pub fn choose(logits: &[f32], allowed: &[bool], config: &SamplerConfig, rng: &mu
 }
 
 /// The decoder of one [`generate`] run, with its per-sequence state.
-enum Decoder {
-    Host(HostHourglass, HostState),
+enum Decoder<'a> {
+    Host(&'a HostHourglass, HostState),
     Device(DecodeState),
     Full,
 }
@@ -151,7 +152,7 @@ enum Logits<'a> {
 }
 
 /// The logits of the next token after `tokens` by a full forward pass (no cache).
-fn full_logits(model: &AnchorModel, context: &crate::hourglass::DecoderContext, tokens: &[u32], device: &Device) -> Tensor<2> {
+fn full_logits(model: &AnchorModel, context: &DecoderContext, tokens: &[u32], device: &Device) -> Tensor<2> {
     let ids: Vec<i64> = tokens.iter().map(|&t| i64::from(t)).collect();
     let t = ids.len();
     let input = Tensor::<2, Int>::from_data(TensorData::new(ids, [1, t]), device);
@@ -160,30 +161,79 @@ fn full_logits(model: &AnchorModel, context: &crate::hourglass::DecoderContext, 
     logits.narrow(1, t - 1, 1).reshape([1, v])
 }
 
+/// What Stage I computes from a point cloud before its first token: the encoder's context
+/// (with the topology tokens of a topology-conditioned model), and the decoder's weights and
+/// that context read to the host for the host decoder. Nothing of it depends on the sampler,
+/// so the candidates of one cloud share one ([`generate_from`]); [`generate`] makes one per
+/// call, the reference the shared one is tested against.
+#[derive(Debug)]
+pub struct AnchorContext {
+    /// The cloud, `[n, 6]` row-major (the surface guide is built from it).
+    points: Vec<f32>,
+    context: DecoderContext,
+    host: HostHourglass,
+    host_context: HostContext,
+}
+
+impl AnchorContext {
+    /// Encodes `points` (`[n, 6]` row-major; `topology`: `T / T_max` for a topology-conditioned
+    /// model) for `model`.
+    ///
+    /// # Errors
+    /// [`ModelError::Example`] for an empty or ragged cloud; [`ModelError::Config`] for a
+    /// topology given to a model without topology conditioning or missing for one with it.
+    pub fn new(model: &AnchorModel, points: &[f32], topology: Option<f32>, device: &Device) -> Result<Self, ModelError> {
+        if points.is_empty() || points.len() % 6 != 0 {
+            return Err(ModelError::Example { name: "point cloud".into(), message: format!("{} floats are not rows of 6", points.len()) });
+        }
+        match (model.topology.is_some(), topology.is_some()) {
+            (true, false) => return Err(ModelError::Config("this model is topology-conditioned (the Goldberg experiment): it needs a Goldberg index T".into())),
+            (false, true) => return Err(ModelError::Config("this model has no topology conditioning: a Goldberg index T does not apply to it".into())),
+            _ => {}
+        }
+        let n = points.len() / 6;
+        let cloud = Tensor::<3>::from_data(TensorData::new(points.to_vec(), [1, n, 6]), device);
+        let topology = topology.map(|t| Tensor::<2>::from_data(TensorData::new(vec![t], [1, 1]), device));
+        let context = model.context(cloud, topology);
+        let host = HostHourglass::new(&model.decoder);
+        let host_context = host.read_context(&context)?;
+        Ok(Self { points: points.to_vec(), context, host, host_context })
+    }
+}
+
 /// Generates anchors for one point cloud (`points`: `[n, 6]` row-major; `topology`: `T / T_max`
-/// for a topology-conditioned model).
+/// for a topology-conditioned model): [`AnchorContext::new`], then [`generate_from`].
 ///
 /// # Errors
 /// [`ModelError::Token`] if the decoded sequence is rejected (which the grammar prevents);
 /// [`ModelError::Config`] for a model whose vocabulary does not match `vocab`, and for a
-/// topology given to a model without topology conditioning or missing for one with it.
+/// topology given to a model without topology conditioning or missing for one with it;
+/// [`ModelError::Example`] for an empty or ragged cloud.
 pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, vocab: Vocab, config: &SamplerConfig, device: &Device) -> Result<Generated, ModelError> {
+    check_vocab(model, vocab)?;
+    generate_from(model, &AnchorContext::new(model, points, topology, device)?, vocab, config, device)
+}
+
+fn check_vocab(model: &AnchorModel, vocab: Vocab) -> Result<(), ModelError> {
     let v = vocab.size() as usize;
     if model.decoder.vocab_size() != v {
         return Err(ModelError::Config(format!("the model has {} tokens, the vocabulary {v}", model.decoder.vocab_size())));
     }
-    match (model.topology.is_some(), topology.is_some()) {
-        (true, false) => return Err(ModelError::Config("this model is topology-conditioned (the Goldberg experiment): it needs a Goldberg index T".into())),
-        (false, true) => return Err(ModelError::Config("this model has no topology conditioning: a Goldberg index T does not apply to it".into())),
-        _ => {}
-    }
+    Ok(())
+}
+
+/// Draws one anchor sequence from a cloud `model` has encoded ([`AnchorContext::new`] with the
+/// same model); the same tokens as [`generate`] on that cloud.
+///
+/// # Errors
+/// As [`generate`].
+pub fn generate_from(model: &AnchorModel, prepared: &AnchorContext, vocab: Vocab, config: &SamplerConfig, device: &Device) -> Result<Generated, ModelError> {
+    check_vocab(model, vocab)?;
+    let v = vocab.size() as usize;
     let max_tokens = config.max_tokens.unwrap_or(model.decoder.max_tokens()).min(model.decoder.max_tokens());
     // <bos>, 3 per point, <sep> <pad> <pad>, <eos>.
     let max_points = max_tokens.saturating_sub(5) / 3;
-    let n = points.len() / 6;
-    let cloud = Tensor::<3>::from_data(TensorData::new(points.to_vec(), [1, n, 6]), device);
-    let topology = topology.map(|t| Tensor::<2>::from_data(TensorData::new(vec![t], [1, 1]), device));
-    let context = model.context(cloud, topology);
+    let (points, context) = (&prepared.points, &prepared.context);
     let start = Instant::now();
     let mut grammar = Grammar::new(vocab, max_points);
     let guide = config.surface_radius.map(|r| {
@@ -193,11 +243,7 @@ pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, voca
     let mut guide_fallbacks = 0;
     let mut rng = Rng::seed_from_u64(config.seed);
     let mut decoder = match config.decoder {
-        DecodePath::Host => {
-            let host = HostHourglass::new(&model.decoder);
-            let state = host.start_threads(&context, config.threads)?;
-            Decoder::Host(host, state)
-        }
+        DecodePath::Host => Decoder::Host(&prepared.host, prepared.host.start_from(&prepared.host_context, config.threads)?),
         DecodePath::Device => Decoder::Device(model.start(1, device)),
         DecodePath::Full => Decoder::Full,
     };
@@ -222,9 +268,9 @@ pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, voca
             Decoder::Host(host, state) => Logits::Host(host.step_masked(last, Some(&allowed), state)?),
             Decoder::Device(state) => {
                 let input = Tensor::<2, Int>::from_data(TensorData::new(vec![i64::from(last)], [1, 1]), device);
-                Logits::Device(model.decoder.step(input, &context, state))
+                Logits::Device(model.decoder.step(input, context, state))
             }
-            Decoder::Full => Logits::Device(full_logits(model, &context, &tokens, device)),
+            Decoder::Full => Logits::Device(full_logits(model, context, &tokens, device)),
         };
         let next = if is_forced {
             forced -= 1;

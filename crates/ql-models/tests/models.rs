@@ -158,6 +158,20 @@ fn host_decoding_on_two_threads_is_bit_exact() {
     let mut dropped = host.start_threads(&context, 0).expect("one thread per core");
     host.step(1, &mut dropped).expect("a valid step");
     drop(dropped);
+
+    // The context read to the host once starts sequences that step as one read for each does,
+    // and one sequence's steps leave it unchanged for the next (its caches are the state's).
+    let on_host = host.read_context(&context).expect("a context of batch 1");
+    for threads in [1, 2, 1] {
+        let (mut fresh, mut shared) = (host.start_threads(&context, threads).expect("starts"), host.start_from(&on_host, threads).expect("starts"));
+        for &id in &tokens {
+            let a = host.step(id as u32, &mut fresh).expect("a valid step").to_vec();
+            let b = host.step(id as u32, &mut shared).expect("a valid step");
+            assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()), "{threads} thread(s): max difference {}", max_abs_diff(&a, b));
+        }
+    }
+    let other = HostHourglass::new(&model.decoder);
+    assert!(matches!(other.start_from(&on_host, 1), Err(ModelError::Config(m)) if m.contains("another decoder")));
 }
 
 /// The four overfitting meshes: a cube, a 2×1×1 box, a hexagonal prism and a 6×3 torus, each
@@ -490,14 +504,56 @@ fn topology_conditioning_and_sampled_queries_shape_the_context() {
     assert_eq!(encoder.forward(points, Some(index)).dims(), [1, 5, 32]);
 }
 
+/// A model folder of freshly initialised small stages (16-d link embeddings).
+fn small_model_folder(device: &Device) -> tempfile::TempDir {
+    let vocab = Vocab::default();
+    let dir = tempfile::tempdir().expect("temp dir");
+    AnchorTrainer::new(small_config(vocab), vocab, TrainConfig::new(1), device).save(&dir.path().join("anchors"), vocab).expect("save anchors");
+    let link_config = LinkModelConfig::new(PointEncoderConfig::new(32, 8, 2, 64, 1, 64), 32, 2, 64, 1, 16);
+    LinkTrainer::new(link_config, TrainConfig::new(1), device).save(&dir.path().join("links")).expect("save links");
+    dir
+}
+
+#[test]
+fn one_encoded_cloud_serves_every_draw_as_its_own_encoding_does() {
+    let device = device().autodiff();
+    let dir = small_model_folder(&device);
+    let model = ql_models::QuadLinkModel::load(dir.path(), &device.clone().inner()).expect("load");
+    let points = random_points(64, 3);
+    let sampler = |seed: u64| SamplerConfig::new().with_seed(seed).with_max_tokens(Some(90)).with_threads(1);
+    let encoded = model.prepare(&points, None).expect("encodes");
+    let key = |p: &ql_models::Prediction| (p.generated.tokens.clone(), p.vertex_embeddings.clone(), p.centroid_embeddings.clone());
+    // The reference: each draw encodes the cloud again. The shared encoding gives the same
+    // bits, in either order (a draw leaves nothing behind in it), on two decoding threads and
+    // with the surface guide.
+    let reference: Vec<_> = (0..4).map(|seed| key(&model.predict(&points, None, &sampler(seed)).expect("predicts"))).collect();
+    assert!(reference.windows(2).any(|w| w[0].0 != w[1].0), "the seeds draw different sequences");
+    assert!(reference.iter().all(|(_, v, c)| !v.is_empty() && !c.is_empty()), "each draw has vertices and centroids to embed");
+    for seed in (0..4).chain((0..4).rev()) {
+        assert_eq!(key(&model.predict_from(&encoded, &sampler(seed)).expect("predicts")), reference[seed as usize], "seed {seed}");
+    }
+    for config in [sampler(2).with_threads(2), sampler(2).with_surface_radius(Some(8))] {
+        assert_eq!(key(&model.predict_from(&encoded, &config).expect("predicts")), key(&model.predict(&points, None, &config).expect("predicts")));
+    }
+    // Draws on several threads share one encoding, as the candidates of `quadlink generate` do.
+    let parallel: Vec<_> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..4).map(|seed| s.spawn({
+            let (model, encoded) = (&model, &encoded);
+            move || key(&model.predict_from(encoded, &sampler(seed)).expect("predicts"))
+        })).collect();
+        handles.into_iter().map(|h| h.join().expect("no panic")).collect()
+    });
+    assert_eq!(parallel, reference);
+    assert!(model.prepare(&points, None).expect("encodes").seconds().iter().all(|&s| s >= 0.0));
+    assert!(matches!(model.prepare(&points[..7], None), Err(ModelError::Example { .. })));
+    assert!(matches!(model.prepare(&[], None), Err(ModelError::Example { .. })));
+    assert!(matches!(model.prepare(&points, Some(0.1)), Err(ModelError::Config(m)) if m.contains("no topology conditioning")));
+}
+
 #[test]
 fn a_model_folder_loads_and_predicts_anchors_with_unit_embeddings() {
-    let vocab = Vocab::default();
     let device = device().autodiff();
-    let dir = tempfile::tempdir().expect("temp dir");
-    AnchorTrainer::new(small_config(vocab), vocab, TrainConfig::new(1), &device).save(&dir.path().join("anchors"), vocab).expect("save anchors");
-    let link_config = LinkModelConfig::new(PointEncoderConfig::new(32, 8, 2, 64, 1, 64), 32, 2, 64, 1, 16);
-    LinkTrainer::new(link_config, TrainConfig::new(1), &device).save(&dir.path().join("links")).expect("save links");
+    let dir = small_model_folder(&device);
 
     let inner = device.clone().inner();
     let model = ql_models::QuadLinkModel::load(dir.path(), &inner).expect("load");
