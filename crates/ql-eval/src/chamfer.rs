@@ -121,17 +121,44 @@ pub fn point_cloud_distance(
     check_points(a, Which::Pred)?;
     check_points(b, Which::Gt)?;
     let (ta, tb) = rayon::join(|| KdTree::build(a), || KdTree::build(b));
-    let nn = |tree: &KdTree, q: &[Point3<f64>]| -> Vec<f64> {
-        q.par_iter()
-            .with_min_len(1024)
-            .map(|p| tree.nearest(p).map_or(f64::INFINITY, |(_, d)| d))
-            .collect()
-    };
-    let (ab, ba) = rayon::join(|| nn(&tb, a), || nn(&ta, b));
+    let (ab, ba) = rayon::join(|| nearest_distances(&tb, b, a, &ta), || nearest_distances(&ta, a, b, &tb));
     Ok(SurfaceDistance::from_directions(
         summarise(&ab),
         summarise(&ba),
     ))
+}
+
+/// Queries a thread takes at a time in [`nearest_distances`]; each run starts afresh, so the
+/// answers do not depend on how the runs fall on threads.
+const QUERY_RUN: usize = 1024;
+
+/// The squared distance from each of `queries` to its nearest point of `points` (indexed by
+/// `tree`), in `queries`' order. The queries are made in the order of their own tree,
+/// `by`, each from the previous one's answer ([`KdTree::nearest_from`]): near queries come one
+/// after another, so a search starts with a close bound. The distances are exact, so they are
+/// the same bits as one [`KdTree::nearest`] per query in any order.
+fn nearest_distances(tree: &KdTree, points: &[Point3<f64>], queries: &[Point3<f64>], by: &KdTree) -> Vec<f64> {
+    let order: Vec<u32> = by.tree_order().collect();
+    let found: Vec<f64> = order
+        .par_chunks(QUERY_RUN)
+        .flat_map_iter(|run| {
+            let mut prev: Option<u32> = None;
+            run.iter().map(move |&i| {
+                let q = &queries[i as usize];
+                let hit = match prev {
+                    Some(h) => tree.nearest_from(q, (h, &points[h as usize])),
+                    None => tree.nearest(q),
+                };
+                prev = hit.map(|(j, _)| j);
+                hit.map_or(f64::INFINITY, |(_, d)| d)
+            })
+        })
+        .collect();
+    let mut out = vec![f64::INFINITY; queries.len()];
+    for (&i, d) in order.iter().zip(found) {
+        out[i as usize] = d;
+    }
+    out
 }
 
 /// The reference for [`point_cloud_distance`]: every pair, O(|a|·|b|).

@@ -320,7 +320,8 @@ fn removing_one_feature_line_drops_efr_by_its_share() {
     );
 }
 
-/// The k-d tree answers are the O(N²) loop's, to 1e-12 (in fact bit for bit).
+/// The k-d tree answers are the O(N²) loop's, bit for bit (its queries run in tree order,
+/// each from the previous answer, in runs of 1,024: the larger sets span several runs).
 #[test]
 fn kdtree_chamfer_matches_brute_force() {
     let a = torus(&TorusParams {
@@ -335,7 +336,7 @@ fn kdtree_chamfer_matches_brute_force() {
         let sa = sample_surface(
             &a,
             &SampleConfig {
-                n_points: 700 + seed as usize * 31,
+                n_points: 700 + seed as usize * 631,
                 seed,
             },
         )
@@ -357,7 +358,7 @@ fn kdtree_chamfer_matches_brute_force() {
             (fast.hd, naive.hd),
             (fast.cd_squared, naive.cd_squared),
         ] {
-            assert!((x - y).abs() <= 1e-12, "{x} vs {y}");
+            assert_eq!(x.to_bits(), y.to_bits(), "{x} vs {y}");
         }
         // The exact estimator against the BVH's naive scan.
         let exact = point_surface_distance(&sa, tris(&a), &sb, tris(&b)).unwrap();

@@ -120,8 +120,33 @@ impl KdTree {
         if self.points.is_empty() {
             return None;
         }
+        Some(self.search([q.x, q.y, q.z], (u32::MAX, f64::INFINITY)))
+    }
+
+    /// [`KdTree::nearest`] for a query near a point of the tree already known, `hint` (its
+    /// caller index and position, as given to [`KdTree::build`]; e.g. the answer to the query
+    /// before, in [`KdTree::tree_order`]): the search starts with its distance as the bound,
+    /// so it skips every node farther than that. The same squared distance as
+    /// [`KdTree::nearest`], to the bit; on a tie the answer may be the hint. `None` on an
+    /// empty tree.
+    pub fn nearest_from(&self, q: &Point3<f64>, hint: (u32, &Point3<f64>)) -> Option<(u32, f64)> {
+        if self.points.is_empty() {
+            return None;
+        }
         let q = [q.x, q.y, q.z];
-        let mut best = (u32::MAX, f64::INFINITY);
+        let h = hint.1;
+        Some(self.search(q, (hint.0, dist2(&[h.x, h.y, h.z], &q))))
+    }
+
+    /// Caller indices in tree order: points that follow each other here are near each other, so
+    /// queries made in this order meet the same nodes one after another, and each can start
+    /// from the answer to the one before ([`KdTree::nearest_from`]).
+    pub fn tree_order(&self) -> impl ExactSizeIterator<Item = u32> + '_ {
+        self.index.iter().copied()
+    }
+
+    /// The nearest point to `q` better than `best` (caller index, squared distance), or `best`.
+    fn search(&self, q: [f64; 3], mut best: (u32, f64)) -> (u32, f64) {
         let mut stack: [u32; 64] = [0; 64];
         let mut top = 1;
         while top > 0 {
@@ -148,7 +173,7 @@ impl KdTree {
             stack[top + 1] = near;
             top += 2;
         }
-        Some(best)
+        best
     }
 
     /// The `k` nearest points to `q` as `(caller index, squared distance)`, nearest first;
@@ -308,6 +333,36 @@ mod tests {
                 .collect();
             assert_eq!(got, want);
         }
+    }
+
+    #[test]
+    fn nearest_from_a_hint_finds_the_same_distance_to_the_bit() {
+        let mut pts = cloud(2000, 6);
+        // Exact duplicates and a query on a point: ties between the hint and others.
+        pts.extend_from_within(..40);
+        let tree = KdTree::build(&pts);
+        let mut queries = cloud(500, 7);
+        queries.extend_from_slice(&pts[..20]);
+        let order = KdTree::build(&queries);
+        assert_eq!(order.tree_order().len(), queries.len());
+        let mut seen = vec![false; queries.len()];
+        let mut prev: Option<u32> = None;
+        let mut rng = Rng::seed_from_u64(8);
+        for i in order.tree_order() {
+            assert!(!std::mem::replace(&mut seen[i as usize], true), "each query once");
+            let q = &queries[i as usize];
+            let (_, want) = tree.nearest(q).unwrap();
+            // From the previous answer (the warm start), and from an arbitrary point of the tree.
+            let far = rng.below(pts.len() as u64) as u32;
+            for hint in prev.into_iter().chain([far]) {
+                let (j, d) = tree.nearest_from(q, (hint, &pts[hint as usize])).unwrap();
+                assert_eq!(d.to_bits(), want.to_bits(), "query {i} from {hint}");
+                assert_eq!((pts[j as usize] - q).norm_squared().to_bits(), d.to_bits());
+            }
+            prev = tree.nearest(q).map(|(j, _)| j);
+        }
+        assert!(seen.iter().all(|&s| s));
+        assert!(KdTree::build(&[]).nearest_from(&Point3::origin(), (0, &Point3::origin())).is_none());
     }
 
     #[test]
