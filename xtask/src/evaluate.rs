@@ -121,6 +121,10 @@ pub fn run(args: &[&str]) -> Result<()> {
     if ablation {
         return table2(&bin, &model, &data, &name, &split, &rows, &out, refuse_overlaps.as_deref() == Some("true"), docs, &recorded_command(args));
     }
+    // A shape it makes no face of is a failure the table counts, not a reason to stop; a
+    // binary from before `--allow-empty` wrote such meshes without being asked.
+    let help = Command::new(&bin).args(["generate", "--help"]).output().with_context(|| format!("running {}", bin.display()))?;
+    let allow_empty = String::from_utf8_lossy(&help.stdout).contains("--allow-empty");
     let pred_dir = out.join("pred");
     std::fs::create_dir_all(&pred_dir).with_context(|| format!("creating {}", pred_dir.display()))?;
     let mut pairs = String::from("method,pred,gt\n");
@@ -136,6 +140,9 @@ pub fn run(args: &[&str]) -> Result<()> {
         let mut cmd = Command::new(&bin);
         cmd.arg("generate").arg(&row.file).arg("-o").arg(&pred).arg("--model").arg(&model);
         cmd.args(["--seed", &seed.to_string()]).arg("--json").arg(&report);
+        if allow_empty {
+            cmd.arg("--allow-empty");
+        }
         for (flag, v) in [("--temperature", &temperature), ("--centroid-scale", &centroid_scale), ("--candidates", &candidates), ("--surface-radius", &surface_radius), ("--quad-margin", &quad_margin), ("--open-margin", &open_margin), ("--fit-radius", &fit_radius), ("--fit-iterations", &fit_iterations), ("--refuse-overlaps", &refuse_overlaps)] {
             if let Some(v) = v {
                 cmd.args([flag, v]);

@@ -40,6 +40,10 @@ pub struct Args {
     /// property `kind` (0 vertex, 1 face centroid), as `quadlink detokenize` writes them.
     #[arg(long)]
     anchors: Option<PathBuf>,
+    /// Write the outputs even when Stage III assembles no face (an OBJ without faces, and
+    /// the report); without it that is an error and nothing is written.
+    #[arg(long)]
+    allow_empty: bool,
 }
 
 /// The model and sampling options `generate` and `demo` share.
@@ -252,6 +256,14 @@ pub fn run(a: &Args) -> Result<()> {
     let seconds_read = start.elapsed().as_secs_f64();
     let mut out = generate(&input, &a.input.display().to_string(), &a.options)?;
     out.report["seconds_read"] = json!(seconds_read);
+    ensure!(
+        a.allow_empty || out.mesh.n_faces() > 0,
+        "{}: stage III assembled no face from {} vertices and {} centroids, so nothing was written (--allow-empty writes the empty mesh and the report)",
+        a.input.display(),
+        out.n_vertices,
+        out.anchors.len() - out.n_vertices
+    );
+    warn_if_empty(&out);
     write_mesh(&a.output, &out.mesh)?;
     if let Some(path) = &a.anchors {
         let kinds: Vec<u8> = (0..out.anchors.len()).map(|i| u8::from(i >= out.n_vertices)).collect();
@@ -263,6 +275,12 @@ pub fn run(a: &Args) -> Result<()> {
         write_json(j, &out.report, &[&a.input])?;
     }
     Ok(())
+}
+
+fn warn_if_empty(out: &Output) {
+    if out.mesh.n_faces() == 0 {
+        eprintln!("warning: stage III assembled no face from {} vertices and {} centroids", out.n_vertices, out.anchors.len() - out.n_vertices);
+    }
 }
 
 pub fn print_report(r: &serde_json::Value) {
@@ -528,9 +546,6 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     for (key, seconds) in [("seconds_load", seconds_load), ("seconds_cloud", seconds_cloud), ("seconds_encode", seconds_encode), ("seconds_compare", seconds_compare)] {
         report[key] = json!(seconds);
     }
-    if unit_mesh.n_faces() == 0 {
-        eprintln!("warning: stage III assembled no face from {} vertices and {} centroids", p.vertices.len(), p.centroids.len());
-    }
     let anchors = p.vertices.iter().chain(&p.centroids).map(|&q| frame.invert(q)).collect();
     Ok(Output { mesh: frame.invert_mesh(&unit_mesh)?, report, anchors, n_vertices: p.vertices.len() })
 }
@@ -785,6 +800,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     ModelSource::resolve(a.options.model.as_deref())?.check()?;
     eprintln!("the demo shape is one of the shipped model's training shapes (see docs/MODEL.md)");
     let out = generate(&input, "the bundled demo shape", &a.options)?;
+    warn_if_empty(&out);
     std::fs::create_dir_all(&a.output).with_context(|| format!("creating {}", a.output.display()))?;
     let config = ql_mesh::RenderConfig::default();
     let file = |name: &str| a.output.join(name);

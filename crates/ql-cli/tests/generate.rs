@@ -350,6 +350,33 @@ fn the_default_model_is_the_shipped_folder_compiled_in() {
 }
 
 #[test]
+fn a_cloud_it_makes_no_face_of_is_an_error_unless_empty_output_is_allowed() {
+    // 3,000 points on a line: the shipped model's anchors there make no face.
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("line.xyz");
+    std::fs::write(&input, (0..3000).map(|i| format!("{:.6} 0 0\n", f64::from(i) / 3000.0)).collect::<String>()).unwrap();
+    let (out, json) = (dir.path().join("line.obj"), dir.path().join("line.json"));
+    let run = |extra: &[&str]| {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_quadlink"));
+        command.env_remove("QUADLINK_MODEL");
+        command.args(["generate", input.to_str().unwrap(), "-o", out.to_str().unwrap(), "--candidates", "2", "--json", json.to_str().unwrap()]).args(extra);
+        command.output().unwrap()
+    };
+    let refused = run(&[]);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "{stderr}");
+    assert!(stderr.contains("line.xyz") && stderr.contains("assembled no face") && stderr.contains("--allow-empty"), "{stderr}");
+    assert!(!out.exists() && !json.exists(), "a refused run writes nothing");
+    let allowed = run(&["--allow-empty"]);
+    assert!(allowed.status.success(), "{}", String::from_utf8_lossy(&allowed.stderr));
+    assert!(String::from_utf8_lossy(&allowed.stderr).contains("warning: stage III assembled no face"));
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.starts_with("# written by ql-mesh") && !text.lines().any(|l| l.starts_with("f ")), "{text}");
+    let report: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["faces"].as_u64(), Some(0), "{report}");
+}
+
+#[test]
 fn reassemble_retrieves_in_the_shipped_models_link_embedding() {
     let dir = tempfile::tempdir().unwrap();
     // A shape the shipped model was trained on: its own anchors, retrieved in the learned space.
