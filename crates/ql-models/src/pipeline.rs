@@ -53,7 +53,9 @@ pub struct Prediction {
     pub centroid_embeddings: Vec<f32>,
     /// The embedding dimension.
     pub dim: usize,
-    /// Wall seconds of Stage I (encoder and decoding) and Stage II.
+    /// Wall seconds of Stage I and of Stage II: with [`QuadLinkModel::predict`] each stage's
+    /// encoder included, with [`QuadLinkModel::predict_from`] without (it ran once, in
+    /// [`QuadLinkModel::prepare`]).
     pub seconds: [f64; 2],
 }
 
