@@ -54,6 +54,11 @@ impl TimedRuns {
     }
 }
 
+/// `p` as the `&str` a command line takes.
+pub(crate) fn path(p: &Path) -> Result<&str> {
+    p.to_str().with_context(|| format!("{} is not UTF-8", p.display()))
+}
+
 pub(crate) fn quadlink(bin: &Path, args: &[&str]) -> Result<String> {
     let out = Command::new(bin).args(args).output().with_context(|| format!("running {}", bin.display()))?;
     if !out.status.success() {

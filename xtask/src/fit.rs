@@ -12,7 +12,7 @@ use anyhow::{Context, Result, ensure};
 use ql_mesh::nalgebra::Vector3;
 use ql_mesh::{PolyMesh, Rng, read_mesh, write_mesh};
 
-use crate::bench::{TimedRuns, build_quadlink, json_number, machine, quadlink, root, target_dir, update_section};
+use crate::bench::{TimedRuns, build_quadlink, json_number, machine, path, quadlink, root, target_dir, update_section};
 
 /// How far, on each axis, an artist mesh's vertices are moved before the fit: about five of the
 /// 1,024 quantisation levels of its [-1, 1]^3 frame.
@@ -72,10 +72,6 @@ pub fn run(args: &[&str]) -> Result<()> {
         machine()
     ));
     if docs { update_section("fit", &table) } else { Ok(()) }
-}
-
-fn path(p: &Path) -> Result<&str> {
-    p.to_str().with_context(|| format!("{} is not UTF-8", p.display()))
 }
 
 /// A `major × minor` torus and the same torus with every vertex moved by up to 0.3 of the mean

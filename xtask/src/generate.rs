@@ -11,7 +11,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use ql_mesh::{PolyMesh, read_mesh, write_mesh};
 
-use crate::bench::{TimedRuns, build_release_quadlink, machine, quadlink, target_dir, update_section};
+use crate::bench::{TimedRuns, build_release_quadlink, machine, path, quadlink, target_dir, update_section};
 
 pub(crate) const USAGE: &str = "usage: cargo xtask bench generate [--runs N] [--quadlink BIN] [--no-docs]";
 
@@ -75,10 +75,6 @@ pub fn run(args: &[&str]) -> Result<()> {
         machine()
     ));
     if docs { update_section("generate", &table) } else { Ok(()) }
-}
-
-fn path(p: &Path) -> Result<&str> {
-    p.to_str().with_context(|| format!("{} is not UTF-8", p.display()))
 }
 
 /// The inputs, written once into `dir`: the default torus of `quadlink primitive` (288 quads)

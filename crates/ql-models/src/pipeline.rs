@@ -14,7 +14,7 @@ use ql_token::Vocab;
 
 use crate::checkpoint::{CheckpointFiles, CheckpointMeta};
 use crate::link::{CENTROID, LinkContext, VERTEX};
-use crate::sample::{AnchorContext, generate_from};
+use crate::sample::{AnchorContext, cloud_tensor, generate_from};
 use crate::{AnchorModel, AnchorModelConfig, Generated, LinkModel, LinkModelConfig, ModelError, SamplerConfig};
 use crate::train::{load_anchor_model_from, load_link_model_from};
 
@@ -113,8 +113,7 @@ impl QuadLinkModel {
         let anchors = AnchorContext::new(&self.anchors, points, topology, &self.device)?;
         let stage_1 = start.elapsed().as_secs_f64();
         let start = Instant::now();
-        let n = points.len() / 6;
-        let links = self.links.context(Tensor::<3>::from_data(TensorData::new(points.to_vec(), [1, n, 6]), &self.device));
+        let links = self.links.context(cloud_tensor(points, &self.device));
         Ok(CloudContext { anchors, links, seconds: [stage_1, start.elapsed().as_secs_f64()] })
     }
 
@@ -165,8 +164,7 @@ pub fn embed_anchors(links: &LinkModel, device: &Device, points: &[f32], vertice
     if vertices.len() + centroids.len() == 0 || points.len() < 6 {
         return (Vec::new(), Vec::new());
     }
-    let n = points.len() / 6;
-    let context = links.context(Tensor::<3>::from_data(TensorData::new(points[..6 * n].to_vec(), [1, n, 6]), device));
+    let context = links.context(cloud_tensor(points, device));
     embed_in(links, &context, device, vertices, centroids)
 }
 

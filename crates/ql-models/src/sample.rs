@@ -191,14 +191,19 @@ impl AnchorContext {
             (false, true) => return Err(ModelError::Config("this model has no topology conditioning: a Goldberg index T does not apply to it".into())),
             _ => {}
         }
-        let n = points.len() / 6;
-        let cloud = Tensor::<3>::from_data(TensorData::new(points.to_vec(), [1, n, 6]), device);
+        let cloud = cloud_tensor(points, device);
         let topology = topology.map(|t| Tensor::<2>::from_data(TensorData::new(vec![t], [1, 1]), device));
         let context = model.context(cloud, topology);
         let host = HostHourglass::new(&model.decoder);
         let host_context = host.read_context(&context)?;
         Ok(Self { points: points.to_vec(), context, host, host_context })
     }
+}
+
+/// A cloud's whole rows of 6 (`[n, 6]` row-major) as a batch of one, `[1, n, 6]`.
+pub(crate) fn cloud_tensor(points: &[f32], device: &Device) -> Tensor<3> {
+    let n = points.len() / 6;
+    Tensor::<3>::from_data(TensorData::new(points[..6 * n].to_vec(), [1, n, 6]), device)
 }
 
 /// Generates anchors for one point cloud (`points`: `[n, 6]` row-major; `topology`: `T / T_max`
@@ -210,16 +215,7 @@ impl AnchorContext {
 /// topology given to a model without topology conditioning or missing for one with it;
 /// [`ModelError::Example`] for an empty or ragged cloud.
 pub fn generate(model: &AnchorModel, points: &[f32], topology: Option<f32>, vocab: Vocab, config: &SamplerConfig, device: &Device) -> Result<Generated, ModelError> {
-    check_vocab(model, vocab)?;
     generate_from(model, &AnchorContext::new(model, points, topology, device)?, vocab, config, device)
-}
-
-fn check_vocab(model: &AnchorModel, vocab: Vocab) -> Result<(), ModelError> {
-    let v = vocab.size() as usize;
-    if model.decoder.vocab_size() != v {
-        return Err(ModelError::Config(format!("the model has {} tokens, the vocabulary {v}", model.decoder.vocab_size())));
-    }
-    Ok(())
 }
 
 /// Draws one anchor sequence from a cloud `model` has encoded ([`AnchorContext::new`] with the
@@ -228,8 +224,10 @@ fn check_vocab(model: &AnchorModel, vocab: Vocab) -> Result<(), ModelError> {
 /// # Errors
 /// As [`generate`].
 pub fn generate_from(model: &AnchorModel, prepared: &AnchorContext, vocab: Vocab, config: &SamplerConfig, device: &Device) -> Result<Generated, ModelError> {
-    check_vocab(model, vocab)?;
     let v = vocab.size() as usize;
+    if model.decoder.vocab_size() != v {
+        return Err(ModelError::Config(format!("the model has {} tokens, the vocabulary {v}", model.decoder.vocab_size())));
+    }
     let max_tokens = config.max_tokens.unwrap_or(model.decoder.max_tokens()).min(model.decoder.max_tokens());
     // <bos>, 3 per point, <sep> <pad> <pad>, <eos>.
     let max_points = max_tokens.saturating_sub(5) / 3;
