@@ -8,7 +8,10 @@
 //! triangles equally near, both give the first. A box is skipped only when it is farther than
 //! the best triangle so far by more than the rounding of either distance can account for, so
 //! a triangle whose computed distance ties with or undercuts the best is never skipped because
-//! its box's computed distance came out a few ulps high.
+//! its box's computed distance came out a few ulps high. [`TriangleTree::closest_from`] starts
+//! the search from a given triangle's distance instead of from infinity: since the answer is
+//! defined by distance and then index, not by the order triangles are met in, it is the same
+//! answer, and a good start skips more boxes.
 //!
 //! ```
 //! use ql_assembly::closest::{TriangleTree, closest_naive};
@@ -134,6 +137,8 @@ impl Node {
 pub struct TriangleTree {
     /// The triangles in tree order, each with its index in the input.
     triangles: Vec<([Point3<f64>; 3], usize)>,
+    /// Each input index's place in `triangles`.
+    slot: Vec<usize>,
     nodes: Vec<Node>,
     /// The largest coordinate magnitude of any corner: the scale of the rounding in the
     /// distances the search compares.
@@ -150,7 +155,11 @@ impl TriangleTree {
             nodes.push(Node { lo: Point3::origin(), hi: Point3::origin(), start: 0, len: 0 });
             build(&mut items, 0, 0, &mut nodes);
         }
-        Self { triangles: items, nodes, scale }
+        let mut slot = vec![0; items.len()];
+        for (k, (_, t)) in items.iter().enumerate() {
+            slot[*t] = k;
+        }
+        Self { triangles: items, slot, nodes, scale }
     }
 
     /// Number of triangles.
@@ -166,14 +175,36 @@ impl TriangleTree {
     /// The triangle nearest `p` (the first of equals), where on it and how far; `None` for no
     /// triangles. The same as [`closest_naive`] on the triangles the tree was built from.
     pub fn closest(&self, p: &Point3<f64>) -> Option<Closest> {
-        let mut best: Option<Closest> = None;
-        // Boxes with a squared distance above `limit` are skipped.
-        let mut limit = f64::INFINITY;
+        self.search(p, None)
+    }
+
+    /// [`TriangleTree::closest`], starting from triangle `hint` (an input index; one that is
+    /// not a triangle of the tree is ignored): its distance bounds the search from the first
+    /// box on. The answer is the same whatever the hint, since the nearest triangle and the
+    /// first of equals do not depend on the order triangles are met in; a hint near the answer
+    /// (a cloud point's triangle in the previous round of a fit) skips more boxes.
+    pub fn closest_from(&self, p: &Point3<f64>, hint: usize) -> Option<Closest> {
+        let start = self.slot.get(hint).map(|&k| {
+            let (abc, t) = &self.triangles[k];
+            closest_on(p, abc, *t)
+        });
+        self.search(p, start)
+    }
+
+    /// The branch and bound search, from `start` as the best so far.
+    fn search(&self, p: &Point3<f64>, start: Option<Closest>) -> Option<Closest> {
         // How far a triangle's computed distance may sit below its box's computed distance by
         // rounding alone: the closest point's coordinates are rounded weighted sums of corners,
         // each off by about ten ulps of the largest coordinate at most; this is several times
         // that (the test of the shared diagonals fails without it).
         let slack = 64.0 * f64::EPSILON * self.scale.max(p.coords.amax());
+        let bound = |c: &Closest| {
+            let d = c.distance2.sqrt() * (1.0 + 16.0 * f64::EPSILON) + slack;
+            d * d
+        };
+        // Boxes with a squared distance above `limit` are skipped.
+        let mut limit = start.as_ref().map_or(f64::INFINITY, bound);
+        let mut best = start;
         // Depth first: a node's far child waits under its near one, so at most one node a level.
         // Each entry carries its box's squared distance, computed once when its parent is split.
         let mut stack = [(0usize, 0.0f64); MAX_DEPTH + 1];
@@ -193,8 +224,7 @@ impl TriangleTree {
                 for (abc, t) in &self.triangles[node.start..node.start + node.len] {
                     let c = closest_on(p, abc, *t);
                     if better(&c, best.as_ref()) {
-                        let d = c.distance2.sqrt() * (1.0 + 16.0 * f64::EPSILON) + slack;
-                        limit = d * d;
+                        limit = bound(&c);
                         best = Some(c);
                     }
                 }
@@ -269,14 +299,23 @@ mod tests {
             assert_eq!(tree.len(), n);
             for _ in 0..500 {
                 let p = random_point(&mut rng, 1.5);
-                assert_eq!(tree.closest(&p), closest_naive(&tris, &p), "{n} triangles, at {p:?}");
+                let naive = closest_naive(&tris, &p);
+                assert_eq!(tree.closest(&p), naive, "{n} triangles, at {p:?}");
+                // From any hint: one at random, the answer itself, and one past the end.
+                let hint = (rng.next_f64() * n as f64) as usize;
+                for hint in [hint, naive.unwrap().triangle, n] {
+                    assert_eq!(tree.closest_from(&p, hint), naive, "{n} triangles, at {p:?}, from {hint}");
+                }
             }
             // On a copied triangle's corner: distance 0, and the first of the copies.
             let corner = tris[n - 1][0];
             let c = tree.closest(&corner).unwrap();
             assert_eq!(c.distance2, 0.0);
             assert_eq!(Some(c), closest_naive(&tris, &corner));
+            // From the later copy, which is as near: still the first.
+            assert_eq!(tree.closest_from(&corner, n - 1), Some(c));
         }
+        assert_eq!(TriangleTree::new(Vec::new()).closest_from(&Point3::origin(), 0), None);
         assert!(TriangleTree::new(Vec::new()).is_empty());
         assert_eq!(TriangleTree::new(Vec::new()).closest(&Point3::origin()), None);
         assert_eq!(closest_naive(&[], &Point3::origin()), None);
@@ -297,6 +336,10 @@ mod tests {
             let p = Point3::new(f64::from(i) * 0.05, f64::from(j) * 0.05, 0.3);
             let (fast, naive) = (tree.closest(&p).unwrap(), closest_naive(&tris, &p).unwrap());
             assert_eq!(fast, naive, "at {p:?}");
+            // From every triangle, the tied ones among them: the first of the tie all the same.
+            for hint in 0..tris.len() {
+                assert_eq!(tree.closest_from(&p, hint), Some(naive), "at {p:?}, from {hint}");
+            }
         }
     }
 
@@ -321,7 +364,11 @@ mod tests {
             for _ in 0..100 {
                 let t = uniform(&mut rng, 0.0, 6.0);
                 let p = Point3::new(x0 + t * h, y0 + t * h * 0.7, z + uniform(&mut rng, -0.1, 0.1));
-                assert_eq!(tree.closest(&p), closest_naive(&tris, &p), "at {p:?}");
+                let naive = closest_naive(&tris, &p);
+                assert_eq!(tree.closest(&p), naive, "at {p:?}");
+                // From the other triangle of the nearest square, the later of a tie.
+                let other = naive.unwrap().triangle ^ 1;
+                assert_eq!(tree.closest_from(&p, other), naive, "at {p:?}, from {other}");
             }
         }
     }
@@ -339,11 +386,11 @@ mod tests {
         #![proptest_config(ProptestConfig::with_cases(64))]
 
         /// Triangles and points on a grid (shared corners, coplanar neighbours, exact ties):
-        /// the tree gives what testing every triangle gives.
+        /// the tree gives what testing every triangle gives, from the root or from any hint.
         #[test]
         fn the_tree_agrees_with_the_naive_search_on_grid_triangles(
             corners in prop::collection::vec((grid_point(), grid_point(), grid_point()), 1..80),
-            queries in prop::collection::vec(grid_point(), 1..40),
+            queries in prop::collection::vec((grid_point(), any::<prop::sample::Index>()), 1..40),
         ) {
             let tris: Vec<[Point3<f64>; 3]> = corners
                 .into_iter()
@@ -351,8 +398,12 @@ mod tests {
                 .filter(|[a, b, c]| (b - a).cross(&(c - a)).norm() > 0.0)
                 .collect();
             let tree = TriangleTree::new(tris.clone());
-            for p in &queries {
-                prop_assert_eq!(tree.closest(p), closest_naive(&tris, p));
+            for (p, hint) in &queries {
+                let naive = closest_naive(&tris, p);
+                prop_assert_eq!(tree.closest(p), naive);
+                if !tris.is_empty() {
+                    prop_assert_eq!(tree.closest_from(p, hint.index(tris.len())), naive);
+                }
             }
         }
     }

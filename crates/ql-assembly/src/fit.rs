@@ -23,7 +23,9 @@
 //!
 //! Every step is a sum in a fixed order, so the result does not depend on the thread count.
 //! The closest points come from a [`TriangleTree`] built at every iteration (exact: its
-//! reference, [`closest_naive`](crate::closest::closest_naive), tests every triangle).
+//! reference, [`closest_naive`](crate::closest::closest_naive), tests every triangle). Each
+//! cloud point's search starts from its triangle of the pass before
+//! ([`TriangleTree::closest_from`]): the same answer, with fewer boxes opened.
 
 use nalgebra::{Point3, Vector3};
 use ql_mesh::kdtree::KdTree;
@@ -31,7 +33,7 @@ use ql_mesh::{PolyMesh, newell_normal, triangulate_polygon};
 use rayon::prelude::*;
 
 use crate::AssemblyError;
-use crate::closest::{TriangleTree, barycentric_point};
+use crate::closest::{Closest, TriangleTree, barycentric_point};
 
 /// Configuration of [`fit_to_cloud`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -111,7 +113,8 @@ pub fn fit_to_cloud(mesh: &PolyMesh, points: &[Point3<f64>], normals: &[Vector3<
     let start = mesh.positions().to_vec();
     let triangles = triangles_of(mesh);
     let mut positions = start.clone();
-    let before = mean_distance(&positions, &triangles, points);
+    // Each cloud point's closest triangle in the pass before, where each pass starts its search.
+    let (before, mut hints) = mean_distance(&positions, &triangles, points, &vec![None; points.len()]);
     if triangles.is_empty() || points.is_empty() {
         let report = FitReport { mean_distance_before: before, mean_distance_after: before, mean_move: 0.0, largest_move: 0.0, moves_undone: 0 };
         return Ok((mesh.clone(), report));
@@ -125,11 +128,13 @@ pub fn fit_to_cloud(mesh: &PolyMesh, points: &[Point3<f64>], normals: &[Vector3<
     for _ in 0..config.iterations {
         let search = tree_of(&positions, &triangles);
         // Each cloud point's match, computed in parallel and summed in point order.
+        let found = closest_all(&search, points, &hints);
         let matches: Vec<Option<Pull>> = points
-            .par_iter()
+            .iter()
             .zip(&normals)
-            .map(|(p, n)| {
-                let c = search.closest(p)?;
+            .zip(&found)
+            .map(|((p, n), c)| {
+                let c = c.as_ref()?;
                 let abc = corners(&positions, &triangles[c.triangle]);
                 let q = barycentric_point(&abc, &c.barycentric);
                 let face_normal = (abc[1] - abc[0]).cross(&(abc[2] - abc[0]));
@@ -137,6 +142,7 @@ pub fn fit_to_cloud(mesh: &PolyMesh, points: &[Point3<f64>], normals: &[Vector3<
                 (c.distance2 <= reject2 && aligned).then(|| (c.triangle, c.barycentric, n * (p - q).dot(n)))
             })
             .collect();
+        hints = found.iter().map(|c| c.map(|c| c.triangle)).collect();
         let mut pull = vec![Vector3::zeros(); positions.len()];
         let mut weight = vec![0.0; positions.len()];
         for (t, bary, r) in matches.into_iter().flatten() {
@@ -163,7 +169,7 @@ pub fn fit_to_cloud(mesh: &PolyMesh, points: &[Point3<f64>], normals: &[Vector3<
         }
         moves_undone += undo_folds(mesh, &normals0, &previous, &mut positions);
     }
-    let after = mean_distance(&positions, &triangles, points);
+    let (after, _) = mean_distance(&positions, &triangles, points, &hints);
     let moves: Vec<f64> = positions.iter().zip(&start).map(|(p, s)| (p - s).norm()).collect();
     let report = FitReport {
         mean_distance_before: before,
@@ -253,20 +259,29 @@ fn tree_of(positions: &[Point3<f64>], triangles: &[[u32; 3]]) -> TriangleTree {
     TriangleTree::new(triangles.iter().map(|t| corners(positions, t)).collect())
 }
 
-/// Mean distance from the points to the triangles (0 for no points; infinite for no triangles).
-fn mean_distance(positions: &[Point3<f64>], triangles: &[[u32; 3]], points: &[Point3<f64>]) -> f64 {
-    if points.is_empty() {
-        return 0.0;
-    }
-    let search = tree_of(positions, triangles);
-    // Collected, then summed in point order: the same sum on any thread count.
-    let sum: f64 = points
+/// Each point's closest triangle, in parallel, each search starting from the point's hint
+/// (none: from the root). The same answers as [`TriangleTree::closest`] whatever the hints.
+fn closest_all(search: &TriangleTree, points: &[Point3<f64>], hints: &[Option<usize>]) -> Vec<Option<Closest>> {
+    points
         .par_iter()
-        .map(|p| search.closest(p).map_or(f64::INFINITY, |c| c.distance2.sqrt()))
-        .collect::<Vec<f64>>()
-        .iter()
-        .sum();
-    sum / points.len() as f64
+        .zip(hints)
+        .map(|(p, hint)| match hint {
+            Some(t) => search.closest_from(p, *t),
+            None => search.closest(p),
+        })
+        .collect()
+}
+
+/// Mean distance from the points to the triangles (0 for no points; infinite for no triangles),
+/// and each point's closest triangle (searched from `hints`, as [`closest_all`]).
+fn mean_distance(positions: &[Point3<f64>], triangles: &[[u32; 3]], points: &[Point3<f64>], hints: &[Option<usize>]) -> (f64, Vec<Option<usize>>) {
+    if points.is_empty() {
+        return (0.0, Vec::new());
+    }
+    let found = closest_all(&tree_of(positions, triangles), points, hints);
+    // Summed in point order: the same sum on any thread count.
+    let sum: f64 = found.iter().map(|c| c.map_or(f64::INFINITY, |c| c.distance2.sqrt())).sum();
+    (sum / points.len() as f64, found.iter().map(|c| c.map(|c| c.triangle)).collect())
 }
 
 #[cfg(test)]

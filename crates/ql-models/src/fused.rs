@@ -126,7 +126,7 @@ pub trait FusedOps: Backend {
     /// GELU (the exact, `erf` form), element by element: an `f32` host kernel, parallel.
     fn gelu_exact(x: FloatTensor<Self>) -> FloatTensor<Self> {
         let (shape, device) = (x.shape(), x.device());
-        let y = par_vec(values(&host_data::<Self>(x)).par_iter().map(|&x| gelu_value(x)));
+        let y = gelu_host(values(&host_data::<Self>(x)));
         device_tensor::<Self>(y, shape, &device)
     }
 }
@@ -599,10 +599,21 @@ fn linear_backward(g: &[f32], x: &[f32], w: &[f32], k: usize, n: usize, need: [b
     [dx, dw, db]
 }
 
-/// `GELU(x) = x Φ(x) = ½ x (1 + erf(x/√2))`, burn's exact form; the host decoder uses it too.
+/// `GELU(x) = x Φ(x) = ½ x (1 + erf(x/√2))`, burn's exact form, one element through
+/// `libm::erff`: the reference that [`crate::erf::gelu_in_place`] (the forward kernels here and
+/// the host decoder) is tested against, to the bit.
+#[cfg_attr(not(test), allow(dead_code))]
 #[inline(always)]
 pub(crate) fn gelu_value(x: f32) -> f32 {
     0.5 * x * (1.0 + libm::erff(x / std::f32::consts::SQRT_2))
+}
+
+/// [`gelu_value`] of every element, in parallel tasks of a fixed size ([`crate::erf`]'s
+/// branch-free form, each value the same to the bit).
+fn gelu_host(x: &[f32]) -> Vec<f32> {
+    let mut y = x.to_vec();
+    y.par_chunks_mut(ELEMENTS_PER_TASK).for_each(crate::erf::gelu_dispatched);
+    y
 }
 
 /// `GELU′(x) = Φ(x) + x φ(x)`.
@@ -829,7 +840,7 @@ impl<B: Backend + FusedOps, C: CheckpointStrategy> FusedOps for Autodiff<B, C> {
                 let x = x.into_primitive();
                 let (shape, device) = (x.shape(), x.device());
                 let input = host_data::<B>(x);
-                let y = par_vec(values(&input).par_iter().map(|&x| gelu_value(x)));
+                let y = gelu_host(values(&input));
                 prep.finish(input, device_tensor::<B>(y, shape, &device))
             }
             OpsKind::UnTracked(prep) => prep.finish(B::gelu_exact(x.into_primitive())),

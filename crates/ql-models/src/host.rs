@@ -759,9 +759,7 @@ impl Weights {
                 let f = part(b.up.n_out, *index);
                 let h = &mut hidden[..f.len()];
                 b.up.columns(&rep.normed, f.clone(), h);
-                for v in h.iter_mut() {
-                    *v = crate::fused::gelu_value(*v);
-                }
+                crate::erf::gelu_in_place(h);
                 out.resize(d, 0.0);
                 b.down.rows(h, f, first, out);
             }

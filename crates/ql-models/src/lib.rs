@@ -38,6 +38,7 @@ pub mod backend;
 pub mod checkpoint;
 pub mod data;
 pub mod encoder;
+mod erf;
 mod error;
 pub mod fused;
 mod gemm;
