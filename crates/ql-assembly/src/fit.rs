@@ -128,24 +128,24 @@ pub fn fit_to_cloud(mesh: &PolyMesh, points: &[Point3<f64>], normals: &[Vector3<
     for _ in 0..config.iterations {
         let search = tree_of(&positions, &triangles);
         // Each cloud point's match, computed in parallel and summed in point order.
-        let found = closest_all(&search, points, &hints);
-        let matches: Vec<Option<Pull>> = points
-            .iter()
+        // With each its triangle, the next pass's hint.
+        let matches: Vec<(Option<usize>, Option<Pull>)> = points
+            .par_iter()
             .zip(&normals)
-            .zip(&found)
-            .map(|((p, n), c)| {
-                let c = c.as_ref()?;
+            .zip(&hints)
+            .map(|((p, n), hint)| {
+                let Some(c) = closest(&search, p, *hint) else { return (None, None) };
                 let abc = corners(&positions, &triangles[c.triangle]);
                 let q = barycentric_point(&abc, &c.barycentric);
                 let face_normal = (abc[1] - abc[0]).cross(&(abc[2] - abc[0]));
                 let aligned = face_normal.norm() > 0.0 && (face_normal.normalize().dot(n)).abs() >= MIN_NORMAL_COS;
-                (c.distance2 <= reject2 && aligned).then(|| (c.triangle, c.barycentric, n * (p - q).dot(n)))
+                (Some(c.triangle), (c.distance2 <= reject2 && aligned).then(|| (c.triangle, c.barycentric, n * (p - q).dot(n))))
             })
             .collect();
-        hints = found.iter().map(|c| c.map(|c| c.triangle)).collect();
+        hints = matches.iter().map(|m| m.0).collect();
         let mut pull = vec![Vector3::zeros(); positions.len()];
         let mut weight = vec![0.0; positions.len()];
-        for (t, bary, r) in matches.into_iter().flatten() {
+        for (t, bary, r) in matches.into_iter().filter_map(|m| m.1) {
             for (k, &v) in triangles[t].iter().enumerate() {
                 pull[v as usize] += r * bary[k];
                 weight[v as usize] += bary[k];
@@ -259,29 +259,30 @@ fn tree_of(positions: &[Point3<f64>], triangles: &[[u32; 3]]) -> TriangleTree {
     TriangleTree::new(triangles.iter().map(|t| corners(positions, t)).collect())
 }
 
-/// Each point's closest triangle, in parallel, each search starting from the point's hint
-/// (none: from the root). The same answers as [`TriangleTree::closest`] whatever the hints.
-fn closest_all(search: &TriangleTree, points: &[Point3<f64>], hints: &[Option<usize>]) -> Vec<Option<Closest>> {
-    points
-        .par_iter()
-        .zip(hints)
-        .map(|(p, hint)| match hint {
-            Some(t) => search.closest_from(p, *t),
-            None => search.closest(p),
-        })
-        .collect()
+/// The triangle of `search` closest to `p`, the search started from `hint` when there is one:
+/// the same answer as [`TriangleTree::closest`] whatever the hint.
+fn closest(search: &TriangleTree, p: &Point3<f64>, hint: Option<usize>) -> Option<Closest> {
+    match hint {
+        Some(t) => search.closest_from(p, t),
+        None => search.closest(p),
+    }
 }
 
 /// Mean distance from the points to the triangles (0 for no points; infinite for no triangles),
-/// and each point's closest triangle (searched from `hints`, as [`closest_all`]).
+/// and each point's closest triangle, each search started from the point's hint.
 fn mean_distance(positions: &[Point3<f64>], triangles: &[[u32; 3]], points: &[Point3<f64>], hints: &[Option<usize>]) -> (f64, Vec<Option<usize>>) {
     if points.is_empty() {
         return (0.0, Vec::new());
     }
-    let found = closest_all(&tree_of(positions, triangles), points, hints);
+    let search = tree_of(positions, triangles);
+    let found: Vec<(f64, Option<usize>)> = points
+        .par_iter()
+        .zip(hints)
+        .map(|(p, hint)| closest(&search, p, *hint).map_or((f64::INFINITY, None), |c| (c.distance2.sqrt(), Some(c.triangle))))
+        .collect();
     // Summed in point order: the same sum on any thread count.
-    let sum: f64 = found.iter().map(|c| c.map_or(f64::INFINITY, |c| c.distance2.sqrt())).sum();
-    (sum / points.len() as f64, found.iter().map(|c| c.map(|c| c.triangle)).collect())
+    let sum: f64 = found.iter().map(|f| f.0).sum();
+    (sum / points.len() as f64, found.into_iter().map(|f| f.1).collect())
 }
 
 #[cfg(test)]

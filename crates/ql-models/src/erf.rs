@@ -1,5 +1,5 @@
-//! The exact (`erf`) GELU over a slice, bit for bit as `libm::erff` computes it, in a form the
-//! compiler vectorises.
+//! The exact (`erf`) GELU and its slope over a slice, bit for bit as through `libm::erff`, in a
+//! form the compiler vectorises.
 //!
 //! `libm::erff` (FreeBSD's `s_erff.c`, with its `e_expf.c`) picks one of five rational
 //! approximations by the size of `|x|` and branches on it, so a loop of it runs one element at
@@ -14,7 +14,8 @@
 //! the arguments they give it. Elements outside the range the branch-free form covers (|x| below
 //! 2⁻²⁸, infinities and NaN) are passed to `libm::erff` afterwards.
 //!
-//! `libm::erff` stays the reference: [`crate::fused::gelu_value`] is GELU through it, the tests
+//! `libm::erff` stays the reference: [`crate::fused::gelu_value`] and
+//! [`crate::fused::gelu_slope`] are GELU and its slope through it, the tests
 //! below hold [`erff_into`] to it on every 1,021st `f32` and on every value near a branch of
 //! either function, and `every_f32_matches_libm` (ignored by default: about two minutes of the
 //! test build on two cores) on all 2³² of them, each compiled both for the baseline instructions
@@ -107,6 +108,44 @@ pub(crate) fn gelu_in_place(values: &mut [f32]) {
             *x = 0.5 * *x * (1.0 + e);
         }
     }
+}
+
+/// `GELU′(x) · g` of every element, in place over `x` (the input of the forward pass) with the
+/// incoming gradient `g`: each one `g · gelu_slope(x)` of `fused.rs` to the bit, the `erf` of
+/// the slope's `Φ(x)` branch-free as in [`gelu_in_place`].
+///
+/// # Panics
+/// If the slices' lengths differ (a programmer's error).
+#[inline(always)]
+pub(crate) fn gelu_grad_in_place(x: &mut [f32], g: &[f32]) {
+    assert_eq!(x.len(), g.len(), "gelu_grad_in_place: one gradient per input");
+    let inv_sqrt_2pi = 0.5 * std::f32::consts::FRAC_2_SQRT_PI * std::f32::consts::FRAC_1_SQRT_2;
+    let mut scaled = [0.0f32; BLOCK];
+    let mut erf = [0.0f32; BLOCK];
+    for (block, g) in x.chunks_mut(BLOCK).zip(g.chunks(BLOCK)) {
+        let n = block.len();
+        for (s, &x) in scaled[..n].iter_mut().zip(block.iter()) {
+            *s = x / std::f32::consts::SQRT_2;
+        }
+        erff_into(&scaled[..n], &mut erf[..n]);
+        for ((x, &e), &g) in block.iter_mut().zip(&erf[..n]).zip(g) {
+            let slope = 0.5 * (1.0 + e) + *x * inv_sqrt_2pi * crate::fused::exp_or_zero(-0.5 * *x * *x);
+            *x = g * slope;
+        }
+    }
+}
+
+/// [`gelu_grad_in_place`] compiled for the widest vector instructions this CPU has.
+pub(crate) fn gelu_grad_dispatched(x: &mut [f32], g: &[f32]) {
+    struct GeluGrad<'a>(&'a mut [f32], &'a [f32]);
+    impl pulp::WithSimd for GeluGrad<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: pulp::Simd>(self, _simd: S) {
+            gelu_grad_in_place(self.0, self.1);
+        }
+    }
+    pulp::Arch::new().dispatch(GeluGrad(x, g));
 }
 
 /// [`gelu_in_place`] compiled for the widest vector instructions this CPU has (`pulp`'s
@@ -284,6 +323,21 @@ mod tests {
             for ((&x, &b), &w) in xs.iter().zip(&baseline).zip(&widest) {
                 let want = crate::fused::gelu_value(x).to_bits();
                 assert_eq!((b.to_bits(), w.to_bits()), (want, want), "GELU({x}) at length {n}");
+            }
+        }
+    }
+
+    #[test]
+    fn gelu_grad_in_place_is_the_slope_times_the_gradient_for_any_length() {
+        for n in [0, 1, 7, 63, 64, 65, 129, 300] {
+            let xs: Vec<f32> = (0..n).map(|i| (i as f32 * 0.731).sin() * 12.0 - (i % 5) as f32).collect();
+            let gs: Vec<f32> = (0..n).map(|i| (i as f32 * 1.37).cos() * 3.0).collect();
+            let (mut baseline, mut widest) = (xs.clone(), xs.clone());
+            gelu_grad_in_place(&mut baseline, &gs);
+            gelu_grad_dispatched(&mut widest, &gs);
+            for (((&x, &g), &b), &w) in xs.iter().zip(&gs).zip(&baseline).zip(&widest) {
+                let want = (g * crate::fused::gelu_slope(x)).to_bits();
+                assert_eq!((b.to_bits(), w.to_bits()), (want, want), "GELU′({x}) · {g} at length {n}");
             }
         }
     }

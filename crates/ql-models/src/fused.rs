@@ -616,8 +616,10 @@ fn gelu_host(x: &[f32]) -> Vec<f32> {
     y
 }
 
-/// `GELU′(x) = Φ(x) + x φ(x)`.
-fn gelu_slope(x: f32) -> f32 {
+/// `GELU′(x) = Φ(x) + x φ(x)`, one element through `libm::erff`: the reference of
+/// [`crate::erf::gelu_grad_in_place`].
+#[cfg_attr(not(test), allow(dead_code))]
+pub(crate) fn gelu_slope(x: f32) -> f32 {
     let inv_sqrt_2pi = 0.5 * std::f32::consts::FRAC_2_SQRT_PI * std::f32::consts::FRAC_1_SQRT_2;
     0.5 * (1.0 + libm::erff(x / std::f32::consts::SQRT_2)) + x * inv_sqrt_2pi * exp_or_zero(-0.5 * x * x)
 }
@@ -766,7 +768,8 @@ impl<B: Backend> Backward<B, 1> for GeluExact {
         let Some(node) = node else { return };
         let (shape, device) = (grad.shape(), grad.device());
         let grad = host_data::<B>(grad);
-        let d_x = par_vec(values(&grad).par_iter().zip(values(&ops.state)).map(|(&g, &x)| g * gelu_slope(x)));
+        let mut d_x = values(&ops.state).to_vec();
+        d_x.par_chunks_mut(ELEMENTS_PER_TASK).zip(values(&grad).par_chunks(ELEMENTS_PER_TASK)).for_each(|(x, g)| crate::erf::gelu_grad_dispatched(x, g));
         grads.register::<B>(node.id, device_tensor::<B>(d_x, shape, &device));
     }
 }
