@@ -26,24 +26,35 @@ const T_MAX: f32 = 500.0;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// A point cloud (.ply or .xyz, normals optional) or a mesh (.obj, .ply, .off, .ac), which
-    /// is sampled.
+    /// is sampled. Or a directory of them (searched recursively), or a manifest: a text file
+    /// listing one path per line, relative to it (`#` starts a comment); the model is then
+    /// loaded once and the inputs run one after another.
     input: PathBuf,
-    /// Output mesh (.obj, .ply, .off or .ac), in the input's frame.
+    /// Output mesh (.obj, .ply, .off or .ac), in the input's frame. For a directory or
+    /// manifest, the output directory: each input's mesh goes to its relative path there, as
+    /// `.obj`.
     #[arg(short, long)]
     output: PathBuf,
     #[command(flatten)]
     options: Options,
-    /// Write the report as JSON here.
+    /// Write the report as JSON here (for a directory or manifest: one entry per input, with
+    /// its `path`, and an `error` where it failed).
     #[arg(long)]
     json: Option<PathBuf>,
     /// Also write Stage I's anchors here, in the input's frame: a PLY of points with the
-    /// property `kind` (0 vertex, 1 face centroid), as `quadlink detokenize` writes them.
+    /// property `kind` (0 vertex, 1 face centroid), as `quadlink detokenize` writes them
+    /// (single input only).
     #[arg(long)]
     anchors: Option<PathBuf>,
     /// Write the outputs even when Stage III assembles no face (an OBJ without faces, and
-    /// the report); without it that is an error and nothing is written.
+    /// the report); without it that is an error and nothing is written (in a batch, that
+    /// input counts as failed).
     #[arg(long)]
     allow_empty: bool,
+    /// For a directory or manifest, run only every n-th input in path order, starting at i
+    /// (`i/n`, 0 ≤ i < n), to spread a batch over processes or machines.
+    #[arg(long, value_parser = crate::tri2quad::parse_shard)]
+    shard: Option<(usize, usize)>,
 }
 
 /// The model and sampling options `generate` and `demo` share.
@@ -246,6 +257,12 @@ pub struct Output {
 }
 
 pub fn run(a: &Args) -> Result<()> {
+    let meta = std::fs::metadata(&a.input).with_context(|| format!("reading {}", a.input.display()))?;
+    let is_manifest = meta.is_file() && ql_mesh::MeshFormat::from_path(&a.input).is_err();
+    if meta.is_dir() || is_manifest {
+        return run_batch(a, is_manifest);
+    }
+    ensure!(a.shard.is_none(), "--shard applies to a directory or manifest input");
     refuse_overwrite(&a.output, &[&a.input])?;
     for extra in [&a.json, &a.anchors].into_iter().flatten() {
         refuse_overwrite(extra, &[&a.input])?;
@@ -256,13 +273,7 @@ pub fn run(a: &Args) -> Result<()> {
     let seconds_read = start.elapsed().as_secs_f64();
     let mut out = generate(&input, &a.input.display().to_string(), &a.options)?;
     out.report["seconds_read"] = json!(seconds_read);
-    ensure!(
-        a.allow_empty || out.mesh.n_faces() > 0,
-        "{}: stage III assembled no face from {} vertices and {} centroids, so nothing was written (--allow-empty writes the empty mesh and the report)",
-        a.input.display(),
-        out.n_vertices,
-        out.anchors.len() - out.n_vertices
-    );
+    ensure_faces(&out, &a.input, a.allow_empty)?;
     warn_if_empty(&out);
     write_mesh(&a.output, &out.mesh)?;
     if let Some(path) = &a.anchors {
@@ -274,6 +285,92 @@ pub fn run(a: &Args) -> Result<()> {
     if let Some(j) = &a.json {
         write_json(j, &out.report, &[&a.input])?;
     }
+    Ok(())
+}
+
+/// Fails, with nothing written, when Stage III made no face, unless `allow_empty`.
+fn ensure_faces(out: &Output, input: &Path, allow_empty: bool) -> Result<()> {
+    ensure!(
+        allow_empty || out.mesh.n_faces() > 0,
+        "{}: stage III assembled no face from {} vertices and {} centroids, so nothing was written (--allow-empty writes the empty mesh and the report)",
+        input.display(),
+        out.n_vertices,
+        out.anchors.len() - out.n_vertices
+    );
+    Ok(())
+}
+
+/// `generate` over a directory or manifest: the model loaded once, the inputs in path order
+/// one after another (each uses every thread for its candidates), a failed input reported and
+/// the rest run, and an error at the end if any failed.
+fn run_batch(a: &Args, is_manifest: bool) -> Result<()> {
+    ensure!(a.anchors.is_none(), "--anchors applies to a single input");
+    let (root, mut files) = if is_manifest { crate::tri2quad::read_manifest(&a.input)? } else { (a.input.clone(), crate::tri2quad::list_meshes(&a.input)?) };
+    files.sort();
+    if let Some((i, n)) = a.shard {
+        files = files.into_iter().enumerate().filter(|(k, _)| k % n == i).map(|(_, f)| f).collect();
+    }
+    ensure!(!files.is_empty(), "{}: no point cloud or mesh to generate from", a.input.display());
+    // Each input's mesh, as OBJ under its relative path; two inputs that differ only in
+    // their extension would write the same file.
+    let outputs: Vec<PathBuf> = files.iter().map(|rel| rel.with_extension("obj")).collect();
+    let mut seen = std::collections::BTreeMap::new();
+    for (rel, out) in files.iter().zip(&outputs) {
+        if let Some(other) = seen.insert(out, rel) {
+            bail!("{} and {} would both be written to {}", other.display(), rel.display(), a.output.join(out).display());
+        }
+    }
+    std::fs::create_dir_all(&a.output).with_context(|| format!("creating {}", a.output.display()))?;
+    if !is_manifest && a.output.canonicalize()? == a.input.canonicalize()? {
+        bail!("refusing to write into the input directory {}", a.input.display());
+    }
+    if let Some(path) = &a.json {
+        refuse_overwrite(path, &[&a.input])?;
+    }
+    let model = load(&a.options)?;
+    let mut seconds_load = model.seconds_load;
+    let mut entries = Vec::with_capacity(files.len());
+    let mut failures = 0;
+    for (k, (rel, out_rel)) in files.iter().zip(&outputs).enumerate() {
+        let (input, output) = (root.join(rel), a.output.join(out_rel));
+        let result = (|| -> Result<serde_json::Value> {
+            refuse_overwrite(&output, &[&input])?;
+            if let Some(parent) = output.parent() {
+                std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+            }
+            let start = Instant::now();
+            let mesh = read_mesh(&input)?;
+            let seconds_read = start.elapsed().as_secs_f64();
+            let mut out = generate_with(&model, &mesh, &input.display().to_string(), &a.options)?;
+            out.report["seconds_read"] = json!(seconds_read);
+            // The one load, counted with the first input.
+            out.report["seconds_load"] = json!(std::mem::take(&mut seconds_load));
+            ensure_faces(&out, &input, a.allow_empty)?;
+            warn_if_empty(&out);
+            ql_mesh::write_mesh(&output, &out.mesh).with_context(|| format!("writing {}", output.display()))?;
+            Ok(out.report)
+        })();
+        let label = format!("[{}/{}] {}", k + 1, files.len(), rel.display());
+        match result {
+            Ok(mut report) => {
+                let f = |key: &str| report[key].as_f64().map_or("-".to_string(), |v| format!("{v:.4}"));
+                eprintln!("{label}: {} faces, QR {}, CD {} → {}", report["faces"], f("quad_ratio"), f("cd"), output.display());
+                report["path"] = json!(rel.to_string_lossy());
+                report["output"] = json!(out_rel.to_string_lossy());
+                entries.push(report);
+            }
+            Err(e) => {
+                failures += 1;
+                eprintln!("{label}: error: {e:#}");
+                entries.push(json!({ "path": rel.to_string_lossy(), "error": format!("{e:#}") }));
+            }
+        }
+    }
+    eprintln!("generated {} of {} meshes into {}", entries.len() - failures, entries.len(), a.output.display());
+    if let Some(path) = &a.json {
+        write_json(path, &serde_json::Value::Array(entries), &[&a.input])?;
+    }
+    ensure!(failures == 0, "{failures} of {} inputs failed", files.len());
     Ok(())
 }
 
@@ -369,11 +466,22 @@ pub fn print_report(r: &serde_json::Value) {
 }
 
 /// Stages I–III on `input` (a mesh, sampled; or a cloud); `name` names it in errors.
-pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
+/// The model `generate` draws from, loaded once, with its decoding settings (the model's,
+/// overridden by the options).
+#[derive(Debug)]
+pub struct Loaded {
+    source: ModelSource,
+    decoding: Decoding,
+    model: QuadLinkModel,
+    seconds_load: f64,
+}
+
+/// Resolves, checks and loads the model the options name.
+pub fn load(a: &Options) -> Result<Loaded> {
     let source = ModelSource::resolve(a.model.as_deref())?;
     source.check()?;
-    let d = source.decoding()?.overridden(a);
-    d.check().map_err(|e| anyhow::anyhow!("{e} (from the options or {})", source.decoding_path().display()))?;
+    let decoding = source.decoding()?.overridden(a);
+    decoding.check().map_err(|e| anyhow::anyhow!("{e} (from the options or {})", source.decoding_path().display()))?;
     let backend = Backend::from_name(&a.backend)?;
     let device = backend.device()?;
     let bar = spinner("loading the model")?;
@@ -381,6 +489,18 @@ pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
     let model = source.load(&device)?;
     let seconds_load = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
+    Ok(Loaded { source, decoding, model, seconds_load })
+}
+
+/// Stages I–III on `input` with the model the options name, loaded for this one input.
+pub fn generate(input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
+    generate_with(&load(a)?, input, name, a)
+}
+
+/// Stages I–III on `input` with a loaded model.
+pub fn generate_with(loaded: &Loaded, input: &PolyMesh, name: &str, a: &Options) -> Result<Output> {
+    let Loaded { source, decoding: d, model, seconds_load } = loaded;
+    let (d, seconds_load) = (*d, *seconds_load);
     let n_points = model.n_points();
 
     let start = Instant::now();

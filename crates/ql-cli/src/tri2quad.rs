@@ -51,7 +51,7 @@ pub struct Args {
     shard: Option<(usize, usize)>,
 }
 
-fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+pub(crate) fn parse_shard(s: &str) -> Result<(usize, usize), String> {
     let (i, n) = s.split_once('/').ok_or("expected i/n")?;
     let (i, n): (usize, usize) = (i.parse().map_err(|_| "bad i")?, n.parse().map_err(|_| "bad n")?);
     if n == 0 || i >= n {
@@ -200,7 +200,7 @@ fn print_summary(r: &Value) {
 }
 
 /// Mesh files under `dir`, recursively, as paths relative to it.
-fn list_meshes(dir: &Path) -> Result<Vec<PathBuf>> {
+pub(crate) fn list_meshes(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     let mut stack = vec![PathBuf::new()];
     while let Some(rel) = stack.pop() {
@@ -218,7 +218,7 @@ fn list_meshes(dir: &Path) -> Result<Vec<PathBuf>> {
 }
 
 /// The manifest's folder and its listed paths.
-fn read_manifest(path: &Path) -> Result<(PathBuf, Vec<PathBuf>)> {
+pub(crate) fn read_manifest(path: &Path) -> Result<(PathBuf, Vec<PathBuf>)> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let root = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut files = Vec::new();

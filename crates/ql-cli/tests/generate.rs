@@ -377,6 +377,72 @@ fn a_cloud_it_makes_no_face_of_is_an_error_unless_empty_output_is_allowed() {
 }
 
 #[test]
+fn a_directory_or_manifest_is_generated_input_by_input_as_single_runs_are() {
+    // A mesh, a point cloud, a broken cloud and a cloud the model makes no face of, in a tree.
+    let dir = tempfile::tempdir().unwrap();
+    let (inputs, outputs) = (dir.path().join("in"), dir.path().join("out"));
+    std::fs::create_dir_all(inputs.join("sub")).unwrap();
+    let cube = box_mesh(&BoxParams { size: [1.0, 0.6, 0.4], segments: [1, 1, 1] }).unwrap();
+    ql_mesh::write_mesh(&inputs.join("sub/box.obj"), &cube).unwrap();
+    std::fs::write(inputs.join("sub/broken.xyz"), "0 0 zero\n").unwrap();
+    std::fs::write(inputs.join("line.xyz"), (0..3000).map(|i| format!("{:.6} 0 0\n", f64::from(i) / 3000.0)).collect::<String>()).unwrap();
+    let quadlink = |args: &[&str]| {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_quadlink"));
+        command.env_remove("QUADLINK_MODEL").args(args);
+        command.output().unwrap()
+    };
+    let path = |p: &Path| p.to_str().unwrap().to_owned();
+    let sampled = quadlink(&["sample", &path(&inputs.join("sub/box.obj")), "-n", "3000", "--seed", "3", "-o", &path(&inputs.join("cloud.ply"))]);
+    assert!(sampled.status.success(), "{}", String::from_utf8_lossy(&sampled.stderr));
+    let report = dir.path().join("batch.json");
+    let batch = quadlink(&["generate", &path(&inputs), "-o", &path(&outputs), "--candidates", "2", "--json", &path(&report)]);
+    let stderr = String::from_utf8_lossy(&batch.stderr);
+    // Two inputs fail, the others are written, and the run says so and fails.
+    assert!(!batch.status.success(), "{stderr}");
+    assert!(stderr.contains("generated 2 of 4 meshes") && stderr.contains("2 of 4 inputs failed"), "{stderr}");
+    assert!(stderr.contains("sub/broken.xyz") && stderr.contains("line 1") && stderr.contains("assembled no face"), "{stderr}");
+    assert!(!outputs.join("line.obj").exists() && !outputs.join("sub/broken.obj").exists());
+    let entries: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let paths: Vec<&str> = entries.as_array().unwrap().iter().map(|e| e["path"].as_str().unwrap()).collect();
+    assert_eq!(paths, ["cloud.ply", "line.xyz", "sub/box.obj", "sub/broken.xyz"], "in path order");
+    assert!(entries[1]["error"].is_string() && entries[3]["error"].is_string() && entries[0]["faces"].as_u64().unwrap() > 0, "{entries}");
+    // The model is loaded once, counted with the first input.
+    assert!(entries[0]["seconds_load"].as_f64().unwrap() > 0.0 && entries[2]["seconds_load"].as_f64() == Some(0.0), "{entries}");
+    // Each mesh is the one a run on that input alone writes.
+    for (input, output) in [("cloud.ply", "cloud.obj"), ("sub/box.obj", "sub/box.obj")] {
+        let single = dir.path().join("single.obj");
+        let run = quadlink(&["generate", &path(&inputs.join(input)), "-o", &path(&single), "--candidates", "2"]);
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        assert_eq!(std::fs::read(&single).unwrap(), std::fs::read(outputs.join(output)).unwrap(), "{input}");
+    }
+    // A manifest, with a shard of it: the second of every two listed paths.
+    let manifest = inputs.join("list.txt");
+    std::fs::write(&manifest, "# two inputs\ncloud.ply\nsub/box.obj\n").unwrap();
+    let shard = dir.path().join("shard");
+    let run = quadlink(&["generate", &path(&manifest), "-o", &path(&shard), "--candidates", "2", "--shard", "1/2"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert_eq!(std::fs::read(shard.join("sub/box.obj")).unwrap(), std::fs::read(outputs.join("sub/box.obj")).unwrap());
+    assert!(!shard.join("cloud.obj").exists());
+    // Refused before anything runs: two inputs that would write one file, the input folder as
+    // the output, and the options that need a single input.
+    std::fs::write(inputs.join("cloud.xyz"), "").unwrap();
+    let clash = quadlink(&["generate", &path(&inputs), "-o", &path(&dir.path().join("clash"))]);
+    assert!(String::from_utf8_lossy(&clash.stderr).contains("would both be written to"), "{}", String::from_utf8_lossy(&clash.stderr));
+    std::fs::remove_file(inputs.join("cloud.xyz")).unwrap();
+    let (inputs, outputs, one) = (path(&inputs), path(&outputs), path(&inputs.join("cloud.ply")));
+    let refusals: [(&[&str], &str); 3] = [
+        (&["generate", &inputs, "-o", &inputs], "refusing to write into the input directory"),
+        (&["generate", &inputs, "-o", &outputs, "--anchors", "a.ply"], "--anchors applies to a single input"),
+        (&["generate", &one, "-o", "x.obj", "--shard", "0/2"], "--shard applies to a directory or manifest"),
+    ];
+    for (args, message) in refusals {
+        let run = quadlink(args);
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(!run.status.success() && stderr.contains(message), "{args:?}: {stderr}");
+    }
+}
+
+#[test]
 fn reassemble_retrieves_in_the_shipped_models_link_embedding() {
     let dir = tempfile::tempdir().unwrap();
     // A shape the shipped model was trained on: its own anchors, retrieved in the learned space.
