@@ -126,7 +126,7 @@ mod tests {
         let commands = [
             ("data", include_str!("data.rs"), usage(&["data"])),
             ("eval", include_str!("evaluate.rs"), usage(&["eval"])),
-            ("train (the example)", include_str!("../../benches/examples/train.rs"), usage(&["train"])),
+            ("train (the example)", include_str!("../../benches/models/examples/train.rs"), usage(&["train"])),
             ("bench tri2quad", include_str!("tri2quad.rs"), usage(&["bench", "tri2quad"])),
             ("bench models", include_str!("models.rs"), usage(&["bench", "models"])),
             // Both take `bench::TimedRuns`'s options.

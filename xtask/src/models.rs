@@ -39,7 +39,7 @@ pub fn run(args: &[&str]) -> Result<()> {
     let build: &[&str] = if dev {
         &["test", "--workspace", "--no-run"]
     } else {
-        &["build", "--release", "-p", "ql-benches", "--example", "models-bench"]
+        &["build", "--release", "-p", "ql-model-runs", "--example", "models-bench"]
     };
     let ok = Command::new(&cargo).args(build).current_dir(root()).status()?.success();
     ensure!(ok, "building models-bench failed");

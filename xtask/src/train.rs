@@ -23,7 +23,7 @@ use crate::plot::log_plot;
 /// The forms `cargo xtask train` takes: the `train` example's own (one text for both, so they
 /// cannot drift), with `cargo xtask` before each, `--release` and the plot.
 pub(crate) fn usage() -> String {
-    let example = include_str!("../../benches/examples/train-usage.txt");
+    let example = include_str!("../../benches/models/examples/train-usage.txt");
     let forms = example.replace("usage: train ", "usage: cargo xtask train ").replace("       train ", "       cargo xtask train ");
     format!("{}       cargo xtask train plot RUN\n  --release: build and run the example in the release profile (else the dev build `cargo test --workspace` makes)", forms)
 }
@@ -47,7 +47,7 @@ pub fn run(args: &[&str]) -> Result<()> {
         None => bail!("{}", usage()),
     };
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let build: &[&str] = if release { &["build", "--release", "-p", "ql-benches", "--example", "train"] } else { &["test", "--workspace", "--no-run"] };
+    let build: &[&str] = if release { &["build", "--release", "-p", "ql-model-runs", "--example", "train"] } else { &["test", "--workspace", "--no-run"] };
     let ok = Command::new(&cargo).args(build).current_dir(root()).status()?.success();
     ensure!(ok, "building the train example failed");
     let bin = target_dir().join(if release { "release" } else { "debug" }).join("examples/train");
