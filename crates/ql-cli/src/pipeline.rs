@@ -55,6 +55,11 @@ pub struct Args {
     /// (`i/n`, 0 ≤ i < n), to spread a batch over processes or machines.
     #[arg(long, value_parser = crate::tri2quad::parse_shard)]
     shard: Option<(usize, usize)>,
+    /// For a directory or manifest, leave out the inputs whose output mesh is already there
+    /// (outputs are written whole or not at all, so an interrupted batch resumes where it
+    /// stopped).
+    #[arg(long)]
+    skip_existing: bool,
 }
 
 /// The model and sampling options `generate` and `demo` share.
@@ -262,7 +267,7 @@ pub fn run(a: &Args) -> Result<()> {
     if meta.is_dir() || is_manifest {
         return run_batch(a, is_manifest);
     }
-    ensure!(a.shard.is_none(), "--shard applies to a directory or manifest input");
+    ensure!(a.shard.is_none() && !a.skip_existing, "--shard and --skip-existing apply to a directory or manifest input");
     refuse_overwrite(&a.output, &[&a.input])?;
     for extra in [&a.json, &a.anchors].into_iter().flatten() {
         refuse_overwrite(extra, &[&a.input])?;
@@ -330,9 +335,16 @@ fn run_batch(a: &Args, is_manifest: bool) -> Result<()> {
     let model = load(&a.options)?;
     let mut seconds_load = model.seconds_load;
     let mut entries = Vec::with_capacity(files.len());
-    let mut failures = 0;
+    let (mut failures, mut skipped) = (0, 0);
     for (k, (rel, out_rel)) in files.iter().zip(&outputs).enumerate() {
         let (input, output) = (root.join(rel), a.output.join(out_rel));
+        let label = format!("[{}/{}] {}", k + 1, files.len(), rel.display());
+        if a.skip_existing && output.exists() {
+            skipped += 1;
+            eprintln!("{label}: {} is there, skipped", output.display());
+            entries.push(json!({ "path": rel.to_string_lossy(), "output": out_rel.to_string_lossy(), "skipped": true }));
+            continue;
+        }
         let result = (|| -> Result<serde_json::Value> {
             refuse_overwrite(&output, &[&input])?;
             if let Some(parent) = output.parent() {
@@ -350,7 +362,6 @@ fn run_batch(a: &Args, is_manifest: bool) -> Result<()> {
             ql_mesh::write_mesh(&output, &out.mesh).with_context(|| format!("writing {}", output.display()))?;
             Ok(out.report)
         })();
-        let label = format!("[{}/{}] {}", k + 1, files.len(), rel.display());
         match result {
             Ok(mut report) => {
                 let f = |key: &str| report[key].as_f64().map_or("-".to_string(), |v| format!("{v:.4}"));
@@ -366,7 +377,8 @@ fn run_batch(a: &Args, is_manifest: bool) -> Result<()> {
             }
         }
     }
-    eprintln!("generated {} of {} meshes into {}", entries.len() - failures, entries.len(), a.output.display());
+    let skipped_note = if skipped > 0 { format!(" ({skipped} skipped: already there)") } else { String::new() };
+    eprintln!("generated {} of {} meshes into {}{skipped_note}", entries.len() - failures - skipped, entries.len(), a.output.display());
     if let Some(path) = &a.json {
         write_json(path, &serde_json::Value::Array(entries), &[&a.input])?;
     }

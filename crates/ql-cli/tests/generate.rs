@@ -415,6 +415,12 @@ fn a_directory_or_manifest_is_generated_input_by_input_as_single_runs_are() {
         assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
         assert_eq!(std::fs::read(&single).unwrap(), std::fs::read(outputs.join(output)).unwrap(), "{input}");
     }
+    // Again with --skip-existing: the two meshes that are there are left alone, the two
+    // failures are tried again.
+    let again = quadlink(&["generate", &path(&inputs), "-o", &path(&outputs), "--candidates", "2", "--skip-existing"]);
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(!again.status.success() && stderr.contains("generated 0 of 4 meshes") && stderr.contains("2 skipped"), "{stderr}");
+    assert!(stderr.contains("sub/box.obj is there, skipped") && stderr.contains("assembled no face"), "{stderr}");
     // A manifest, with a shard of it: the second of every two listed paths.
     let manifest = inputs.join("list.txt");
     std::fs::write(&manifest, "# two inputs\ncloud.ply\nsub/box.obj\n").unwrap();
@@ -430,10 +436,11 @@ fn a_directory_or_manifest_is_generated_input_by_input_as_single_runs_are() {
     assert!(String::from_utf8_lossy(&clash.stderr).contains("would both be written to"), "{}", String::from_utf8_lossy(&clash.stderr));
     std::fs::remove_file(inputs.join("cloud.xyz")).unwrap();
     let (inputs, outputs, one) = (path(&inputs), path(&outputs), path(&inputs.join("cloud.ply")));
-    let refusals: [(&[&str], &str); 3] = [
+    let refusals: [(&[&str], &str); 4] = [
         (&["generate", &inputs, "-o", &inputs], "refusing to write into the input directory"),
         (&["generate", &inputs, "-o", &outputs, "--anchors", "a.ply"], "--anchors applies to a single input"),
-        (&["generate", &one, "-o", "x.obj", "--shard", "0/2"], "--shard applies to a directory or manifest"),
+        (&["generate", &one, "-o", "x.obj", "--shard", "0/2"], "apply to a directory or manifest"),
+        (&["generate", &one, "-o", "x.obj", "--skip-existing"], "apply to a directory or manifest"),
     ];
     for (args, message) in refusals {
         let run = quadlink(args);
