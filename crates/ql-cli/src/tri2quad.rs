@@ -49,6 +49,11 @@ pub struct Args {
     /// machines.
     #[arg(long, value_parser = parse_shard)]
     shard: Option<(usize, usize)>,
+    /// For a directory or manifest, leave out the meshes whose output is already there
+    /// (outputs are written whole or not at all, so an interrupted batch resumes where it
+    /// stopped).
+    #[arg(long)]
+    skip_existing: bool,
 }
 
 pub(crate) fn parse_shard(s: &str) -> Result<(usize, usize), String> {
@@ -134,7 +139,7 @@ pub fn run(a: &Args) -> Result<()> {
     let meta = std::fs::metadata(&a.input).with_context(|| format!("reading {}", a.input.display()))?;
     let is_manifest = meta.is_file() && ql_mesh::MeshFormat::from_path(&a.input).is_err();
     if meta.is_file() && !is_manifest {
-        ensure!(a.shard.is_none(), "--shard applies to a directory or manifest input");
+        ensure!(a.shard.is_none() && !a.skip_existing, "--shard and --skip-existing apply to a directory or manifest input");
         let report = convert(&a.input, &a.output, &config, false, a.dump_graph.as_deref())?;
         print_summary(&report);
         if let Some(path) = &a.json {
@@ -147,6 +152,13 @@ pub fn run(a: &Args) -> Result<()> {
     files.sort();
     if let Some((i, n)) = a.shard {
         files = files.into_iter().enumerate().filter(|(k, _)| k % n == i).map(|(_, f)| f).collect();
+    }
+    let listed = files.len();
+    if a.skip_existing {
+        files.retain(|rel| !a.output.join(rel).exists());
+        if files.len() < listed {
+            eprintln!("{} of {listed} meshes have their output in {} already; skipped", listed - files.len(), a.output.display());
+        }
     }
     std::fs::create_dir_all(&a.output).with_context(|| format!("creating {}", a.output.display()))?;
     if !is_manifest && a.output.canonicalize()? == a.input.canonicalize()? {

@@ -272,6 +272,15 @@ fn tri2quad_batches_directories_manifests_and_shards() {
     assert!(m_out.join("a.obj").exists());
     // Never into the input directory.
     assert!(!run(&["tri2quad", input.to_str().unwrap(), "-o", input.to_str().unwrap()]).status.success());
+    // Resuming: with --skip-existing only the mesh whose output is missing is converted.
+    std::fs::remove_file(out.join("nested/c.ply")).unwrap();
+    let before = std::fs::metadata(out.join("a.obj")).unwrap().modified().unwrap();
+    let resumed = run(&["tri2quad", input.to_str().unwrap(), "-o", out.to_str().unwrap(), "--skip-existing", "--json", report.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&resumed.stderr);
+    // bad.obj is new in the folder, so it is tried, and fails.
+    assert!(!resumed.status.success() && err.contains("3 of 5 meshes have their output") && err.contains("converted 1 of 2"), "{err}");
+    assert_eq!(info_json(&out.join("nested/c.ply"))["quads"], 192);
+    assert_eq!(std::fs::metadata(out.join("a.obj")).unwrap().modified().unwrap(), before, "a.obj was left alone");
 }
 
 #[test]
