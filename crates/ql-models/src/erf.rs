@@ -96,18 +96,11 @@ const BRANCH_FREE: std::ops::Range<u32> = 0x3180_0000..0x7f80_0000;
 /// [`crate::fused::gelu_value`] to the bit.
 #[inline(always)]
 pub(crate) fn gelu_in_place(values: &mut [f32]) {
-    let mut scaled = [0.0f32; BLOCK];
-    let mut erf = [0.0f32; BLOCK];
-    for block in values.chunks_mut(BLOCK) {
-        let n = block.len();
-        for (s, &x) in scaled[..n].iter_mut().zip(block.iter()) {
-            *s = x / std::f32::consts::SQRT_2;
-        }
-        erff_into(&scaled[..n], &mut erf[..n]);
-        for (x, &e) in block.iter_mut().zip(&erf[..n]) {
+    with_erf(values, |_, block, erf| {
+        for (x, &e) in block.iter_mut().zip(erf) {
             *x = 0.5 * *x * (1.0 + e);
         }
-    }
+    });
 }
 
 /// `GELU′(x) · g` of every element, in place over `x` (the input of the forward pass) with the
@@ -120,18 +113,27 @@ pub(crate) fn gelu_in_place(values: &mut [f32]) {
 pub(crate) fn gelu_grad_in_place(x: &mut [f32], g: &[f32]) {
     assert_eq!(x.len(), g.len(), "gelu_grad_in_place: one gradient per input");
     let inv_sqrt_2pi = 0.5 * std::f32::consts::FRAC_2_SQRT_PI * std::f32::consts::FRAC_1_SQRT_2;
+    with_erf(x, |start, block, erf| {
+        for ((x, &e), &g) in block.iter_mut().zip(erf).zip(&g[start..]) {
+            let slope = 0.5 * (1.0 + e) + *x * inv_sqrt_2pi * crate::fused::exp_or_zero(-0.5 * *x * *x);
+            *x = g * slope;
+        }
+    });
+}
+
+/// Calls `f(start, block, erf)` for each run of [`BLOCK`] elements of `values` from `start`,
+/// with `erf[i] = erf(block[i] / √2)` ([`erff_into`]) computed before `f` may change `block`.
+#[inline(always)]
+fn with_erf(values: &mut [f32], mut f: impl FnMut(usize, &mut [f32], &[f32])) {
     let mut scaled = [0.0f32; BLOCK];
     let mut erf = [0.0f32; BLOCK];
-    for (block, g) in x.chunks_mut(BLOCK).zip(g.chunks(BLOCK)) {
+    for (k, block) in values.chunks_mut(BLOCK).enumerate() {
         let n = block.len();
         for (s, &x) in scaled[..n].iter_mut().zip(block.iter()) {
             *s = x / std::f32::consts::SQRT_2;
         }
         erff_into(&scaled[..n], &mut erf[..n]);
-        for ((x, &e), &g) in block.iter_mut().zip(&erf[..n]).zip(g) {
-            let slope = 0.5 * (1.0 + e) + *x * inv_sqrt_2pi * crate::fused::exp_or_zero(-0.5 * *x * *x);
-            *x = g * slope;
-        }
+        f(k * BLOCK, block, &erf[..n]);
     }
 }
 
